@@ -1,0 +1,113 @@
+"""Where causticl keeps what it builds: program binaries, and PoCL's own kernel cache beside them.
+
+Entries are written atomically (temp file, then rename) and carry a checksum, so that two
+renders started at once on a fresh cache cannot corrupt it and a truncated entry is rebuilt.
+"""
+
+from __future__ import annotations
+
+import hashlib
+import os
+import shutil
+import tempfile
+from pathlib import Path
+
+CACHE_ENV = "CAUSTICL_CACHE_DIR"
+_MAGIC = b"CAUSTICL-PROGRAM-1\n"
+
+
+def cache_root() -> Path:
+    env = os.environ.get(CACHE_ENV)
+    if env:
+        return Path(env)
+    base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+    return Path(base) / "causticl"
+
+
+def programs_dir() -> Path:
+    return cache_root() / "programs"
+
+
+def pocl_dir() -> Path:
+    return cache_root() / "pocl"
+
+
+def configure_pocl_cache() -> None:
+    """Points PoCL's kernel cache into ours unless the user chose one. Must run before PoCL starts."""
+    if "POCL_CACHE_DIR" not in os.environ:
+        os.environ["POCL_CACHE_DIR"] = str(pocl_dir())
+
+
+def program_key(parts: list[str]) -> str:
+    h = hashlib.sha256()
+    for p in parts:
+        h.update(p.encode())
+        h.update(b"\0")
+    return h.hexdigest()
+
+
+def load_binary(key: str) -> bytes | None:
+    """The cached binary for `key`, or None; a corrupt entry is removed so that it is rebuilt."""
+    path = programs_dir() / key[:2] / f"{key}.bin"
+    try:
+        data = path.read_bytes()
+    except OSError:
+        return None
+    head = len(_MAGIC) + 32
+    if len(data) > head and data.startswith(_MAGIC):
+        digest, payload = data[len(_MAGIC) : head], data[head:]
+        if hashlib.sha256(payload).digest() == digest:
+            return payload
+    try:
+        path.unlink()
+    except OSError:
+        pass
+    return None
+
+
+def store_binary(key: str, binary: bytes) -> None:
+    folder = programs_dir() / key[:2]
+    folder.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-")
+    try:
+        with os.fdopen(fd, "wb") as f:
+            f.write(_MAGIC + hashlib.sha256(binary).digest() + binary)
+        os.replace(tmp, folder / f"{key}.bin")
+    except OSError:
+        try:
+            os.unlink(tmp)
+        except OSError:
+            pass
+
+
+def _tree_size(path: Path) -> tuple[int, int]:
+    files = size = 0
+    if path.exists():
+        for p in path.rglob("*"):
+            if p.is_file():
+                files += 1
+                size += p.stat().st_size
+    return files, size
+
+
+def info() -> dict:
+    nprog = len(list(programs_dir().rglob("*.bin"))) if programs_dir().exists() else 0
+    _, psize = _tree_size(programs_dir())
+    pfiles, pocl_size = _tree_size(pocl_dir())
+    return {
+        "path": str(cache_root()),
+        "programs": nprog,
+        "program_bytes": psize,
+        "pocl_path": os.environ.get("POCL_CACHE_DIR", str(pocl_dir())),
+        "pocl_files": pfiles,
+        "pocl_bytes": pocl_size,
+        "total_bytes": psize + pocl_size,
+    }
+
+
+def clear() -> int:
+    """Removes every cached program; returns the bytes freed."""
+    freed = info()["total_bytes"]
+    for d in (programs_dir(), pocl_dir()):
+        shutil.rmtree(d, ignore_errors=True)
+    return freed

@@ -1,0 +1,19 @@
+"""Error types that map to the command line's exit statuses (design 5.1)."""
+
+
+class CausticlError(Exception):
+    """Base class. `exit_code` is what the CLI returns for it."""
+
+    exit_code = 1
+
+
+class InputError(CausticlError):
+    """Bad usage or bad input: a scene file, a mesh, a texture, an option. Exit 2."""
+
+    exit_code = 2
+
+
+class DeviceError(CausticlError):
+    """No usable device, a kernel that does not build, or too little device memory. Exit 3."""
+
+    exit_code = 3

@@ -1,0 +1,1 @@
+"""Scene model and loaders."""

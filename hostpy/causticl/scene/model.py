@@ -1,0 +1,253 @@
+"""The host scene model: what a scene file (TOML or Mitsuba XML) or a built-in scene becomes.
+
+Everything is in world space, float64, with Mitsuba's conventions: rectangles span [-1, 1]^2 in
+their local z = 0 plane with normal +z, disks have radius 1 in that plane, cylinders run along
+local z from 0 to 1 with radius 1 unless p0/p1/radius are given, area lights emit from the side
+their shape's normal points to. Colours are linear RGB triples.
+"""
+
+from __future__ import annotations
+
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+Vec3 = tuple[float, float, float]
+
+
+def as_vec3(v) -> np.ndarray:
+    a = np.asarray(v, dtype=np.float64).reshape(-1)
+    if a.size == 1:
+        a = np.repeat(a, 3)
+    if a.size != 3:
+        raise ValueError(f"expected 3 values, got {a.size}")
+    return a
+
+
+@dataclass
+class Texture:
+    """A colour source for diffuse reflectance.
+
+    kind: 'constant' (value), 'bitmap' (data (H, W, 3) linear float32, or filename to load),
+    'checker' (color0, color1, over the uv square), 'tiles' (procedural tiles: color0 tiles,
+    color1 grout, `tiles` per uv unit, `grout` width as a fraction of a tile).
+    uv_transform: 2x3 affine map applied to (u, v, 1) before lookup (Mitsuba's to_uv).
+    """
+
+    kind: str = "constant"
+    value: np.ndarray = field(default_factory=lambda: np.array([0.5, 0.5, 0.5]))
+    filename: str | None = None
+    data: np.ndarray | None = None
+    color0: np.ndarray = field(default_factory=lambda: np.array([0.4, 0.4, 0.4]))
+    color1: np.ndarray = field(default_factory=lambda: np.array([0.2, 0.2, 0.2]))
+    tiles: float = 1.0
+    grout: float = 0.05
+    uv_transform: np.ndarray = field(default_factory=lambda: np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]]))
+    filter: str = "bilinear"
+    raw: bool = False  # bitmap values are linear already (EXR) rather than sRGB-encoded
+
+
+@dataclass
+class NormalMap:
+    """Tangent-space normal map: `data` (H, W, 3) unit normals (z up) or `filename`."""
+
+    filename: str | None = None
+    data: np.ndarray | None = None
+    tiles: float = 1.0
+    # Generation recipe for procedural maps (causticl.textures); kept for animation keys.
+    procedural: dict | None = None
+
+
+@dataclass
+class Material:
+    """kind: diffuse | conductor | roughconductor | dielectric | roughdielectric."""
+
+    kind: str = "diffuse"
+    name: str = ""
+    reflectance: Texture = field(default_factory=Texture)  # diffuse albedo
+    specular_reflectance: np.ndarray = field(default_factory=lambda: np.ones(3))
+    specular_transmittance: np.ndarray = field(default_factory=lambda: np.ones(3))
+    eta: np.ndarray = field(default_factory=lambda: np.ones(3))  # conductor: real part of the IOR
+    k: np.ndarray = field(default_factory=lambda: np.zeros(3))  # conductor: imaginary part
+    int_ior: float = 1.5046  # Mitsuba's default 'bk7'
+    ext_ior: float = 1.000277  # Mitsuba's default 'air'
+    alpha_u: float = 0.1
+    alpha_v: float = 0.1
+    distribution: str = "beckmann"  # or 'ggx'
+    sample_visible: bool = True
+    twosided: bool = False
+    normalmap: NormalMap | None = None
+
+    @property
+    def is_dielectric(self) -> bool:
+        return self.kind in ("dielectric", "roughdielectric")
+
+    @property
+    def is_conductor(self) -> bool:
+        return self.kind in ("conductor", "roughconductor")
+
+    @property
+    def is_rough(self) -> bool:
+        return self.kind in ("roughconductor", "roughdielectric")
+
+    @property
+    def is_specular(self) -> bool:
+        """Smooth or near-smooth reflector/refractor: what specular manifold sampling walks on."""
+        return self.is_dielectric or self.is_conductor
+
+    @property
+    def eta_rel(self) -> float:
+        return self.int_ior / self.ext_ior
+
+
+@dataclass
+class Emitter:
+    """kind: area (attached to a shape) | point | directional | constant (environment)."""
+
+    kind: str
+    radiance: np.ndarray = field(default_factory=lambda: np.ones(3))  # area, constant
+    intensity: np.ndarray = field(default_factory=lambda: np.ones(3))  # point (W/sr)
+    irradiance: np.ndarray = field(default_factory=lambda: np.ones(3))  # directional
+    position: np.ndarray = field(default_factory=lambda: np.zeros(3))  # point
+    direction: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 1.0]))  # directional: travel dir
+    shape: int | None = None  # area: index of the shape in Scene.shapes
+    caustic: bool | None = None  # SMS samples it (caustic_emitter_*); None = inferred
+    name: str = ""
+
+
+@dataclass
+class Shape:
+    """kind: rectangle | disk | sphere | cylinder | mesh.
+
+    Analytic shapes keep their exact parameters (SMS needs exact derivatives): rectangle and disk
+    via `to_world`; sphere via `center`/`radius`, with the rotation of `to_world` for its uv frame;
+    cylinder via p0, p1, radius (its uv seam follows the rotation of `to_world`).
+    Meshes hold world-space `vertices` (N, 3), `faces` (M, 3), optional `normals` (N, 3), `uvs` (N, 2).
+    """
+
+    kind: str
+    material: int = 0
+    to_world: np.ndarray = field(default_factory=lambda: np.eye(4))
+    center: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    radius: float = 1.0
+    p0: np.ndarray = field(default_factory=lambda: np.zeros(3))
+    p1: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 1.0]))
+    vertices: np.ndarray | None = None
+    faces: np.ndarray | None = None
+    normals: np.ndarray | None = None
+    uvs: np.ndarray | None = None
+    flip_normals: bool = False
+    emitter: int | None = None  # index into Scene.emitters for an area light
+    caster: bool | None = None  # SMS walks on it (caustic_caster_*); None = inferred
+    caster_multi: bool | None = None
+    bouncer: bool | None = None
+    receiver: bool | None = None  # SMS runs at shading points on it; None = inferred
+    name: str = ""
+    source: str = ""  # where it came from, for error messages
+
+
+@dataclass
+class Camera:
+    to_world: np.ndarray = field(default_factory=lambda: np.eye(4))  # Mitsuba: looks along +z, up +y
+    fov: float = 39.3077
+    fov_axis: str = "x"  # x | y | smaller | larger | diagonal
+    near_clip: float = 1e-2
+    far_clip: float = 1e4
+    width: int = 768
+    height: int = 576
+    crop_offset: tuple[int, int] = (0, 0)
+    crop_size: tuple[int, int] | None = None
+    rfilter: str = "gaussian"  # box | gaussian (Mitsuba's default)
+    filter_stddev: float = 0.5
+
+    @property
+    def origin(self) -> np.ndarray:
+        return self.to_world[:3, 3].copy()
+
+    @property
+    def forward(self) -> np.ndarray:
+        f = self.to_world[:3, 2]
+        return f / np.linalg.norm(f)
+
+    @property
+    def up(self) -> np.ndarray:
+        u = self.to_world[:3, 1]
+        return u / np.linalg.norm(u)
+
+
+@dataclass
+class SMSParams:
+    """Specular manifold sampling settings (names follow the reference implementation)."""
+
+    trials: int = 16  # M for biased SMS
+    max_trials: int = 100000  # cap for the unbiased Bernoulli loop (counted when hit)
+    max_iterations: int = 20
+    solver_threshold: float = 1e-5
+    uniqueness_threshold: float = 1e-5
+    constraint: str = "angle"  # angle | halfvector
+    twostage: bool | None = None  # None = on where casters carry normal maps
+    clamp_geometry: bool = False  # the reference's min(1, det) variance clamp, off by default
+    max_chain: int | None = None  # None = derived from the scene
+
+
+@dataclass
+class ReuseParams:
+    phase1_spp: int = 2
+    size: int = 2  # reuse range is size x size pixels (a power of two)
+    trials: int = 16  # M of phase 1
+    dedup_threshold: float = 1e-5
+    temporal: bool = True
+    max_age: int = 4
+
+
+@dataclass
+class RenderSettings:
+    method: str = "pt"
+    spp: int | None = None
+    time: float | None = None
+    max_depth: int = 8
+    rr_depth: int = 5
+    seed: int = 0
+    hide_emitters: bool = False
+
+
+@dataclass
+class AnimationKey:
+    """A per-frame change. target: 'emitter:<i>' | 'shape:<i>' | 'normalmap:<material i>'.
+
+    transform keys carry a 4x4 `matrix(frame)` applied on top of the rest pose; blur keys carry
+    the blur radius in texels as a function of the frame.
+    """
+
+    target: str
+    kind: str  # 'rotate' | 'translate' | 'blur'
+    axis: np.ndarray | None = None
+    center: np.ndarray | None = None
+    degrees_per_frame: float = 0.0
+    offset_per_frame: np.ndarray | None = None
+    blur_per_frame: float = 0.0
+    blur_start: float = 0.0
+
+
+@dataclass
+class Scene:
+    camera: Camera = field(default_factory=Camera)
+    shapes: list[Shape] = field(default_factory=list)
+    materials: list[Material] = field(default_factory=list)
+    emitters: list[Emitter] = field(default_factory=list)
+    render: RenderSettings = field(default_factory=RenderSettings)
+    sms: SMSParams = field(default_factory=SMSParams)
+    reuse: ReuseParams = field(default_factory=ReuseParams)
+    animation: list[AnimationKey] = field(default_factory=list)
+    name: str = "scene"
+    path: Path | None = None
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def width(self) -> int:
+        return self.camera.crop_size[0] if self.camera.crop_size else self.camera.width
+
+    @property
+    def height(self) -> int:
+        return self.camera.crop_size[1] if self.camera.crop_size else self.camera.height

@@ -1,0 +1,32 @@
+import os
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+# Tests build many small programs; keep PoCL's cache in one place the suite reuses.
+os.environ.setdefault("CAUSTICL_CACHE_DIR", str(Path(__file__).resolve().parent.parent / ".cache" / "causticl"))
+
+REPO = Path(__file__).resolve().parent.parent
+REFERENCE_SCENES = REPO.parent / "shared" / "reference-scenes"
+
+
+@pytest.fixture(scope="session")
+def cl_device():
+    from causticl.device import select_devices
+
+    return select_devices("cpu")[0]
+
+
+@pytest.fixture(scope="session")
+def cl_env(cl_device):
+    from causticl.clcontext import context_and_queue
+
+    ctx, queue = context_and_queue(cl_device)
+    return cl_device, ctx, queue
+
+
+@pytest.fixture
+def rng():
+    return np.random.default_rng(12345)
