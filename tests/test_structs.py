@@ -2,7 +2,8 @@
 
 import numpy as np
 
-from causticl import structs
+from causticl import normalmap, structs  # noqa: F401  (modules that register their structs)
+from causticl.integrators import sms  # noqa: F401
 from kernel_harness import build, run
 
 

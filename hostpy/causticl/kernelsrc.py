@@ -18,6 +18,7 @@ from .errors import DeviceError
 _DIRECTIVE = re.compile(r"^\s*#\s*(\w+)\s*(.*)$")
 _DEFINE = re.compile(r"^([A-Za-z_]\w*)(\([^)]*\))?\s*(.*)$")
 _COMMENTS = re.compile(r'//[^\n]*|/\*.*?\*/|"(?:\\.|[^"\\])*"', re.S)
+_PRAGMA_ONCE = re.compile(r"^\s*#\s*pragma\s+once\b", re.M)
 _TOKEN = re.compile(r"\s*(?:(\d+[uUlL]*)|([A-Za-z_]\w*)|(&&|\|\||==|!=|<=|>=|<<|>>|[!()<>+\-*/%~&|^]))")
 
 
@@ -105,16 +106,22 @@ class Assembled:
 
 
 def assemble(
-    entries: list[str | tuple[str, str]], defines: dict[str, str | int], root: Path | None = None
+    entries: list[str | tuple[str, str]],
+    defines: dict[str, str | int],
+    root: Path | None = None,
+    generated: dict[str, str] | None = None,
 ) -> Assembled:
     """Flattens `entries` into one source with conditionals resolved.
 
     An entry is a path relative to `root`, or a (name, text) pair for generated source (a test
-    kernel, a probe) whose includes resolve against `root`.
+    kernel, a probe) whose includes resolve against `root`. `generated` maps include names to
+    host-generated text (the scene argument list), found before the files on disk.
     """
+    generated = generated or {}
     root = root or kernels_dir()
     macros: dict[str, str] = {k: str(v) for k, v in defines.items()}
     seen: set[Path] = set()
+    seen_generated: set[str] = set()
     out: list[str] = []
     files: list[str] = []
 
@@ -123,11 +130,14 @@ def assemble(
             path = path.resolve()
             if path in seen:
                 return
-            seen.add(path)
             try:
                 text = path.read_text()
             except OSError as exc:
                 raise DeviceError(f"kernel source {path}: {exc.strerror}") from exc
+            # C semantics: only a header that says `#pragma once` is included once; a header
+            # without it may be included again (the precision-generic manifold code is).
+            if _PRAGMA_ONCE.search(text):
+                seen.add(path)
             rel = path.relative_to(root.resolve()).as_posix() if path.is_relative_to(root.resolve()) else str(path)
         files.append(rel)
         lines = _join_continuations(_strip_comments(text).split("\n"))
@@ -175,6 +185,12 @@ def assemble(
                     continue
                 if d == "include":
                     inc = rest.strip('"<>')
+                    if inc in generated:
+                        if inc not in seen_generated:
+                            seen_generated.add(inc)
+                            emit_file(root / inc, text=generated[inc], rel=inc)
+                        need_line = True
+                        continue
                     cand = (path.parent / inc) if (path.parent / inc).exists() else (root / inc)
                     if not cand.exists():
                         raise DeviceError(f"{rel}:{lineno}: included file '{inc}' not found")

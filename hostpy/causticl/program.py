@@ -23,7 +23,8 @@ from .kernelsrc import assemble
 LOCAL_SIZE = 64
 
 _BASE_OPTIONS = ("-cl-std=CL1.2",)
-_ERROR_LINE = re.compile(r"^(.*?):(\d+):(\d+): error: (.*)$", re.M)
+# clang prints "file:line:col: error: msg"; PoCL's log "error: file:line:col: msg".
+_ERROR_LINE = re.compile(r"^(?:error: )?([^\s:]+):(\d+):(\d+): (?:error: )?(.*)$", re.M)
 
 
 @dataclass
@@ -38,7 +39,12 @@ class BuiltProgram:
     files: list[str]
 
     def kernel(self, name: str) -> cl.Kernel:
-        return getattr(self.program, name)
+        # One Kernel object per name: pyopencl warns about (and pays for) repeated retrieval.
+        if not hasattr(self, "_kernels"):
+            self._kernels = {}
+        if name not in self._kernels:
+            self._kernels[name] = cl.Kernel(self.program, name)
+        return self._kernels[name]
 
 
 def device_defines(device: Device) -> dict[str, int]:
@@ -65,9 +71,10 @@ def build(
     entries: list[str],
     defines: dict[str, str | int],
     use_cache: bool = True,
+    generated: dict[str, str] | None = None,
 ) -> BuiltProgram:
     all_defines = {**device_defines(device), **defines}
-    asm = assemble(entries, all_defines)
+    asm = assemble(entries, all_defines, generated=generated)
     options = list(_BASE_OPTIONS) + [f"-D{k}={v}" for k, v in sorted(all_defines.items())]
     d = device.cl_device
     key = cache.program_key(
@@ -87,12 +94,7 @@ def build(
         try:
             program = cl.Program(context, asm.source).build(options=options, devices=[d])
         except cl.RuntimeError as exc:
-            log = ""
-            try:
-                log = cl.Program(context, asm.source).get_build_info(d, cl.program_build_info.LOG)
-            except Exception:
-                pass
-            log = log or str(exc)
+            log = str(exc)  # pyopencl puts the build log into the message
             raise DeviceError(f"kernel build failed for {device.name}: {first_error(log)}") from exc
         if use_cache:
             try:

@@ -8,6 +8,7 @@ their shape's normal points to. Colours are linear RGB triples.
 
 from __future__ import annotations
 
+import math
 from dataclasses import dataclass, field
 from pathlib import Path
 
@@ -57,6 +58,9 @@ class NormalMap:
     tiles: float = 1.0
     # Generation recipe for procedural maps (causticl.textures); kept for animation keys.
     procedural: dict | None = None
+    # Interpolate the map's slopes (-nx/nz, -ny/nz) rather than its raw normals: the SMS
+    # reference's normalmap default (use_slopes = true).
+    use_slopes: bool = True
 
 
 @dataclass
@@ -112,7 +116,8 @@ class Emitter:
     position: np.ndarray = field(default_factory=lambda: np.zeros(3))  # point
     direction: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 1.0]))  # directional: travel dir
     shape: int | None = None  # area: index of the shape in Scene.shapes
-    caustic: bool | None = None  # SMS samples it (caustic_emitter_*); None = inferred
+    caustic: bool | None = None  # single-bounce SMS samples it (caustic_emitter_single); None = inferred
+    caustic_multi: bool | None = None  # multi-bounce SMS samples it (caustic_emitter_multi); None = inferred
     name: str = ""
 
 
@@ -145,6 +150,11 @@ class Shape:
     receiver: bool | None = None  # SMS runs at shading points on it; None = inferred
     name: str = ""
     source: str = ""  # where it came from, for error messages
+    # Meshes: the file the vertices came from (resolved path) and how it was read, so a scene can
+    # be written back out; `to_world` is then the transform already applied to the vertices.
+    filename: str | None = None
+    face_normals: bool = False  # file normals ignored: flat shading (Mitsuba's face_normals)
+    flip_tex_coords: bool = False  # v was replaced by 1 - v on load (Mitsuba's OBJ default)
 
 
 @dataclass
@@ -160,6 +170,25 @@ class Camera:
     crop_size: tuple[int, int] | None = None
     rfilter: str = "gaussian"  # box | gaussian (Mitsuba's default)
     filter_stddev: float = 0.5
+
+    @property
+    def x_fov(self) -> float:
+        """Horizontal field of view in degrees, as Mitsuba derives it from fov and fov_axis
+        (the aspect ratio is the full film's, a crop only selects a window of it)."""
+        aspect = self.width / self.height
+        half = math.tan(math.radians(self.fov) / 2.0)
+        axis = self.fov_axis
+        if axis == "smaller":
+            axis = "y" if aspect > 1.0 else "x"
+        elif axis == "larger":
+            axis = "x" if aspect > 1.0 else "y"
+        if axis == "x":
+            return self.fov
+        if axis == "y":
+            return math.degrees(2.0 * math.atan(half * aspect))
+        if axis == "diagonal":
+            return math.degrees(2.0 * math.atan(half / math.sqrt(1.0 + 1.0 / (aspect * aspect))))
+        raise ValueError(f"unknown fov_axis '{self.fov_axis}'")
 
     @property
     def origin(self) -> np.ndarray:
@@ -189,6 +218,9 @@ class SMSParams:
     twostage: bool | None = None  # None = on where casters carry normal maps
     clamp_geometry: bool = False  # the reference's min(1, det) variance clamp, off by default
     max_chain: int | None = None  # None = derived from the scene
+    # MNEE only: False (the reference default) adds back, without MIS, the BSDF-sampled
+    # receiver->caster->light paths that MNEE's deterministic seed would not have found.
+    biased_mnee: bool = False
 
 
 @dataclass
@@ -243,6 +275,9 @@ class Scene:
     name: str = "scene"
     path: Path | None = None
     warnings: list[str] = field(default_factory=list)
+    # Where the caustic tags came from, per category ('casters', 'receivers', 'emitters'):
+    # 'file' (the scene gave at least one flag of that category) or 'inferred' (causticl.scene.infer).
+    flag_sources: dict[str, str] = field(default_factory=dict)
 
     @property
     def width(self) -> int:

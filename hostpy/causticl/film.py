@@ -1,0 +1,71 @@
+"""The film: per-pixel sums of pass outputs, accumulated on the host in float64.
+
+Kernels write one pass's per-pixel sums (each pixel has one writer); the host adds them here in
+double precision, so long reference renders do not lose precision and the image is valid after
+every pass.
+"""
+
+from __future__ import annotations
+
+import numpy as np
+
+
+class Film:
+    def __init__(self, width: int, height: int, caustics_layer: bool = False):
+        self.width, self.height = width, height
+        n = width * height
+        self.rgb = np.zeros((n, 3), np.float64)
+        self.count = np.zeros(n, np.float64)
+        self.caustic = np.zeros((n, 3), np.float64) if caustics_layer else None
+        self.nonfinite = 0
+        self.spp = 0  # samples per pixel completed (every pixel gets the same number)
+
+    def add_pass(self, pixel_begin: int, rgb_count: np.ndarray, nonfinite: np.ndarray, caustic: np.ndarray | None = None) -> None:
+        sl = slice(pixel_begin, pixel_begin + len(rgb_count))
+        self.rgb[sl] += rgb_count[:, :3]
+        self.count[sl] += rgb_count[:, 3]
+        self.nonfinite += int(nonfinite.sum())
+        if self.caustic is not None and caustic is not None:
+            self.caustic[sl] += caustic[:, :3]
+
+    def add_values(self, pixel_begin: int, rgb: np.ndarray, caustic: np.ndarray | None = None) -> None:
+        """Adds contributions that are not samples of their own (SMS estimates of a pass)."""
+        sl = slice(pixel_begin, pixel_begin + len(rgb))
+        self.rgb[sl] += rgb[:, :3]
+        if self.caustic is not None and caustic is not None:
+            self.caustic[sl] += caustic[:, :3]
+
+    def _normalise(self, a: np.ndarray) -> np.ndarray:
+        w = np.maximum(self.count, 1.0)[:, None]
+        return (a / w).reshape(self.height, self.width, 3).astype(np.float32)
+
+    def image(self) -> np.ndarray:
+        return self._normalise(self.rgb)
+
+    def caustic_image(self) -> np.ndarray | None:
+        return None if self.caustic is None else self._normalise(self.caustic)
+
+    def state(self) -> dict:
+        """Everything needed to continue this film later (checkpoints)."""
+        s = {"rgb": self.rgb, "count": self.count, "nonfinite": self.nonfinite, "spp": self.spp}
+        if self.caustic is not None:
+            s["caustic"] = self.caustic
+        return s
+
+    def load_state(self, s: dict) -> None:
+        self.rgb[:] = s["rgb"]
+        self.count[:] = s["count"]
+        self.nonfinite = int(s["nonfinite"])
+        self.spp = int(s["spp"])
+        if self.caustic is not None and "caustic" in s:
+            self.caustic[:] = s["caustic"]
+
+
+def rmse(image: np.ndarray, reference: np.ndarray) -> float:
+    return float(np.sqrt(np.mean((image.astype(np.float64) - reference.astype(np.float64)) ** 2)))
+
+
+def relmse(image: np.ndarray, reference: np.ndarray) -> float:
+    """Design 6: mean((x - ref)^2 / (ref^2 + 1e-2))."""
+    ref = reference.astype(np.float64)
+    return float(np.mean((image.astype(np.float64) - ref) ** 2 / (ref**2 + 1e-2)))

@@ -1,0 +1,158 @@
+"""Methods sms, sms-unbiased and mnee: the path pass writes SMS requests at receiver vertices,
+the SMS pass (kernels/sms.cl) evaluates them pixel by pixel. The frame is processed in chunks of
+pixels so that the request buffer stays bounded whatever the resolution."""
+
+from __future__ import annotations
+
+import numpy as np
+import pyopencl as cl
+
+from .. import structs
+from ..program import LOCAL_SIZE
+from .base import PassIntegrator, global_size
+
+structs.register(
+    "SMSRequest",
+    [("float4", n) for n in ("p", "ng", "ns", "ss", "wi", "beta", "base")]
+    + [("int", n) for n in ("prim", "material", "depth", "sample", "pixel", "slot", "pad0", "pad1")],
+    "sms.h",
+)
+structs.register(
+    "SMSConfig",
+    [("float", n) for n in ("solver_threshold", "uniqueness_threshold", "pad0", "pad1")]
+    + [("int", n) for n in ("trials", "max_trials", "max_iterations", "halfvector", "twostage", "clamp_geometry", "max_depth", "pad2")],
+    "sms.h",
+)
+
+# kernels/sms.h
+SMS_REQUESTS_PER_SAMPLE = 2
+SMS_STATS_N = 24
+STAT = {
+    "walks": 0,
+    "successes": 1,
+    "iterations": 2,
+    "walks_stage1": 3,
+    "iterations_stage1": 4,
+    "walks_stage2": 5,
+    "iterations_stage2": 6,
+    "seed_failures": 7,
+    "solutions": 8,
+    "clamped": 9,
+    "trial_cap": 10,
+}
+FAILURE0 = 11
+# kernels/manifold/walk_impl.h WALK_* codes, in order.
+CAUSES = ["success", "missed", "singular", "tir", "no_progress", "budget", "wrong_event", "degenerate", "occluded", "other_shape"]
+
+# Path samples per pixel in one launch, and the request-buffer budget that sizes the chunks.
+SMS_MAX_SPP_PER_LAUNCH = 4
+REQUEST_BUFFER_BYTES = 96 << 20
+
+
+def sms_config(scene) -> np.ndarray:
+    p = scene.sms
+    c = structs.zeros("SMSConfig", 1)
+    c["solver_threshold"] = p.solver_threshold
+    c["uniqueness_threshold"] = p.uniqueness_threshold
+    c["trials"] = p.trials
+    c["max_trials"] = p.max_trials
+    c["max_iterations"] = p.max_iterations
+    c["halfvector"] = 1 if p.constraint == "halfvector" else 0
+    c["twostage"] = 0 if p.twostage is False else 1
+    c["clamp_geometry"] = 1 if p.clamp_geometry else 0
+    c["max_depth"] = scene.render.max_depth
+    return c
+
+
+def manifold_stats(totals: np.ndarray) -> dict:
+    t = totals.astype(np.int64)
+    walks = int(t[STAT["walks"]])
+
+    def mean(num, den):
+        return float(t[STAT[num]]) / float(t[STAT[den]]) if t[STAT[den]] > 0 else 0.0
+
+    return {
+        "walks": walks,
+        "successes": int(t[STAT["successes"]]),
+        "newton_iterations_mean": mean("iterations", "walks"),
+        "newton_iterations_mean_stage1": mean("iterations_stage1", "walks_stage1"),
+        "newton_iterations_mean_stage2": mean("iterations_stage2", "walks_stage2"),
+        "failures": {CAUSES[i]: int(t[FAILURE0 + i]) for i in range(1, len(CAUSES)) if t[FAILURE0 + i] > 0},
+        "seed_failures": int(t[STAT["seed_failures"]]),
+        "solutions": int(t[STAT["solutions"]]),
+        "clamped": int(t[STAT["clamped"]]),
+        "trial_cap_hits": int(t[STAT["trial_cap"]]),
+    }
+
+
+def chunk_pixels(num_pixels: int, spp: int) -> int:
+    per_pixel = spp * SMS_REQUESTS_PER_SAMPLE * structs.DTYPES["SMSRequest"].itemsize
+    n = max(LOCAL_SIZE, REQUEST_BUFFER_BYTES // per_pixel // LOCAL_SIZE * LOCAL_SIZE)
+    return min(num_pixels, n)
+
+
+class SMSIntegrator(PassIntegrator):
+    entries = ["pt.cl", "sms.cl"]
+
+    def __init__(self, ctx, queue, program, devscene, features, scene):
+        super().__init__(ctx, queue, program, devscene, features, scene)
+        mf = cl.mem_flags
+        self.chunk = chunk_pixels(self.num_pixels, SMS_MAX_SPP_PER_LAUNCH)
+        rq = structs.DTYPES["SMSRequest"].itemsize
+        self.requests = cl.Buffer(ctx, mf.READ_WRITE, self.chunk * SMS_MAX_SPP_PER_LAUNCH * SMS_REQUESTS_PER_SAMPLE * rq)
+        self.config = cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=sms_config(scene))
+        self.stats_buf = cl.Buffer(ctx, mf.WRITE_ONLY, self.chunk * SMS_STATS_N * 4)
+        self.host_stats = np.zeros((self.chunk, SMS_STATS_N), np.int32)
+        self.totals = np.zeros(SMS_STATS_N, np.int64)
+        self.sms_kernel = program.kernel("sms_pass")
+
+    @classmethod
+    def pass_plan(cls, scene, features):
+        n = scene.width * scene.height
+        chunk = chunk_pixels(n, SMS_MAX_SPP_PER_LAUNCH)
+        rq = structs.DTYPES["SMSRequest"].itemsize
+        return super().pass_plan(scene, features) + [
+            ("sms.requests", chunk * SMS_MAX_SPP_PER_LAUNCH * SMS_REQUESTS_PER_SAMPLE * rq),
+            ("sms.config", structs.DTYPES["SMSConfig"].itemsize),
+            ("sms.stats", chunk * SMS_STATS_N * 4),
+        ]
+
+    def enqueue_sms(self, count: int, spp: int, seed: int) -> None:
+        args = [self.requests, np.int32(spp * SMS_REQUESTS_PER_SAMPLE), self.config, self.out_rgb, self.out_nonfinite]
+        if self.caustics:
+            args.append(self.out_caustic)
+        args += [self.stats_buf, np.int32(count), np.uint32(seed)]
+        self.sms_kernel(self.queue, (global_size(count),), (LOCAL_SIZE,), *self.devscene.args, *args)
+
+    def pt_extra_args(self) -> list:
+        return [self.requests]
+
+    def read_stats(self, count: int) -> None:
+        cl.enqueue_copy(self.queue, self.host_stats[:count], self.stats_buf)
+        self.queue.finish()
+        self.totals += self.host_stats[:count].sum(axis=0, dtype=np.int64)
+
+    def run_pass(self, film, pixel_begin, count, sample_offset, spp, seed):
+        done = 0
+        while done < spp:
+            n = min(SMS_MAX_SPP_PER_LAUNCH, spp - done)
+            for begin in range(pixel_begin, pixel_begin + count, self.chunk):
+                c = min(self.chunk, pixel_begin + count - begin)
+                self.enqueue_pt(begin, c, sample_offset + done, n, seed)
+                self.enqueue_sms(c, n, seed)
+                self.read_pass(film, begin, c)
+                self.read_stats(c)
+            done += n
+
+    def method_stats(self) -> dict:
+        return {"manifold": manifold_stats(self.totals)}
+
+
+def integrator_for(method: str):
+    if method in ("sms", "sms-unbiased", "mnee"):
+        return SMSIntegrator
+    if method == "reuse":
+        from .reuse import ReuseIntegrator
+
+        return ReuseIntegrator
+    raise ValueError(method)

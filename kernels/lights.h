@@ -1,0 +1,117 @@
+// Light sampling for next-event estimation and the matching densities for MIS.
+#pragma once
+#include "scene.h"
+
+typedef struct {
+    vec3 p;          // point on the light (area, point); unused for directional/environment
+    vec3 wi;         // unit direction from the reference point toward the light
+    float dist;      // distance to p, or INFINITY
+    vec3 radiance;   // arriving radiance (area, env), intensity/dist^2 (point), irradiance (directional)
+    float pdf;       // solid-angle density including the light's selection probability;
+                     // for delta lights the selection probability alone
+    bool delta;
+    int light;
+} LightSample;
+
+// Solid-angle density of reaching point p (normal n) on area light `li` from `ref`.
+inline float area_light_pdf(const SceneData* sc, int li, vec3 ref, vec3 p, vec3 n) {
+    __global const Light* L = &sc->lights[li];
+    vec3 d = p - ref;
+    float dist2 = v3_len2(d);
+    float cos_l = m_abs(v3_dot(n, d)) / m_sqrt(dist2);
+    if (!(cos_l > 0.0f)) return 0.0f;
+    return L->select_pdf * sc->surf.shapes[L->shape].inv_area * dist2 / cos_l;
+}
+
+inline LightSample light_sample(const SceneData* sc, vec3 ref, float u_select, float2 u) {
+    LightSample ls;
+    ls.radiance = v3s(0.0f);
+    ls.pdf = 0.0f;
+    ls.delta = false;
+    ls.dist = INF_F;
+    int n = sc->consts->num_lights;
+    // Selection by the host-chosen probabilities: walk the (short) list once; the remainder of
+    // u_select, rescaled to [0, 1), picks the triangle of a mesh light.
+    int li = n - 1;
+    float acc = 0.0f, u_rest = 0.0f;
+    for (int i = 0; i < n; ++i) {
+        float p = sc->lights[i].select_pdf;
+        if (u_select < acc + p || i == n - 1) {
+            li = i;
+            u_rest = p > 0.0f ? m_saturate((u_select - acc) / p) : 0.0f;
+            break;
+        }
+        acc += p;
+    }
+    u_rest = m_min(u_rest, 0x1.fffffep-1f);
+    ls.light = li;
+    __global const Light* L = &sc->lights[li];
+    switch (L->kind) {
+#ifdef HAS_AREA_LIGHT
+    case LIGHT_AREA: {
+        PositionSample ps = sample_shape(sc, L->shape, u, u_rest);
+        vec3 d = ps.p - ref;
+        float dist2 = v3_len2(d);
+        float dist = m_sqrt(dist2);
+        vec3 wi = d * (1.0f / dist);
+        float cos_l = -v3_dot(ps.n, wi);
+        // One-sided emitters: only the side the normal points to emits (Mitsuba's area light).
+        if (!(cos_l > 0.0f) || !(dist > 0.0f)) return ls;
+        ls.p = ps.p;
+        ls.wi = wi;
+        ls.dist = dist;
+        ls.pdf = L->select_pdf * ps.pdf_area * dist2 / cos_l;
+        ls.radiance = v3_from4(L->radiance);
+        break;
+    }
+#endif
+#ifdef HAS_POINT_LIGHT
+    case LIGHT_POINT: {
+        vec3 d = v3_from4(L->position) - ref;
+        float dist2 = v3_len2(d);
+        float dist = m_sqrt(dist2);
+        ls.p = v3_from4(L->position);
+        ls.wi = d * (1.0f / dist);
+        ls.dist = dist;
+        ls.pdf = L->select_pdf;
+        ls.delta = true;
+        ls.radiance = v3_from4(L->radiance) * (1.0f / dist2);
+        break;
+    }
+#endif
+#ifdef HAS_DIRECTIONAL_LIGHT
+    case LIGHT_DIRECTIONAL: {
+        ls.wi = -v3_from4(L->direction);
+        ls.pdf = L->select_pdf;
+        ls.delta = true;
+        ls.radiance = v3_from4(L->radiance);
+        break;
+    }
+#endif
+#ifdef HAS_ENV_LIGHT
+    case LIGHT_CONSTANT: {
+        ls.wi = square_to_uniform_sphere(u);
+        ls.pdf = L->select_pdf * (0.25f * INV_PI_F);
+        ls.radiance = v3_from4(L->radiance);
+        break;
+    }
+#endif
+    default:
+        break;
+    }
+    return ls;
+}
+
+inline float env_light_pdf(const SceneData* sc) {
+#ifdef HAS_ENV_LIGHT
+    int e = sc->consts->env_light;
+    return e >= 0 ? sc->lights[e].select_pdf * (0.25f * INV_PI_F) : 0.0f;
+#else
+    return 0.0f;
+#endif
+}
+
+inline float mis_power(float a, float b) {
+    float a2 = a * a, b2 = b * b;
+    return a2 > 0.0f ? a2 / (a2 + b2) : 0.0f;
+}

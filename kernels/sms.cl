@@ -1,0 +1,101 @@
+// SMS pass: after the path pass has written its SMS requests, one work-item per pixel evaluates
+// the requests of its own pixel (biased, unbiased or MNEE per the feature set) and adds the
+// result to the pixel's pass sum. The pixel is still the only writer: no atomics.
+#include "sms_core.h"
+
+// Biased SMS (notes 5.1): M trials per caster, distinct solutions summed, no 1/M.
+inline vec3 estimate_biased(const SceneData* sc, const Receiver* rc, int caster, const LightPoint* lp, const WalkConfig* wc, int trials, bool mnee,
+                            Rng* rng, int* st) {
+    vec3 sum = v3s(0.0f);
+    vec3 dirs[SMS_MAX_SOLUTIONS];
+    int lens[SMS_MAX_SOLUTIONS];
+    int nsol = 0;
+    for (int m = 0; m < trials; ++m) {
+        RS(Chain) ch;
+        bool seed_ok;
+        vec3 d0 = trial_direction(sc, rc, caster, lp->p, mnee, rng);
+        int e = sms_walk_from(sc, rc, d0, caster, lp->p, wc, true, rng, &ch, st, &seed_ok);
+        if (e != WALK_OK) continue;
+        vec3 d = chain_direction(rc, &ch);
+        bool seen = false;
+        for (int j = 0; j < nsol; ++j) seen = seen || same_solution(d, ch.k, dirs[j], lens[j], wc->uniqueness);
+        if (seen || nsol == SMS_MAX_SOLUTIONS) continue;
+        dirs[nsol] = d;
+        lens[nsol] = ch.k;
+        nsol += 1;
+        bool clamped, occluded;
+        vec3 c = sms_contribution(sc, rc, &ch, lp, wc, &clamped, &occluded);
+        stat_add(st, SMS_STAT_SOLUTIONS, 1);
+        stat_add(st, SMS_STAT_CLAMPED, clamped ? 1 : 0);
+        if (occluded) stat_add(st, SMS_STAT_FAILURE0 + WALK_OCCLUDED, 1);
+        sum += c;
+    }
+    return sum;
+}
+
+// Unbiased SMS (notes 5.2): one solution, weighted by the number of Bernoulli trials it takes to
+// find it again, an unbiased estimate of 1/p. A cap on the trials (counted) bounds the loop.
+inline vec3 estimate_unbiased(const SceneData* sc, const Receiver* rc, int caster, const LightPoint* lp, const WalkConfig* wc, int max_trials, Rng* rng,
+                              int* st) {
+    RS(Chain) ch;
+    bool seed_ok;
+    vec3 d0 = trial_direction(sc, rc, caster, lp->p, false, rng);
+    if (sms_walk_from(sc, rc, d0, caster, lp->p, wc, true, rng, &ch, st, &seed_ok) != WALK_OK) return v3s(0.0f);
+    bool clamped, occluded;
+    vec3 c = sms_contribution(sc, rc, &ch, lp, wc, &clamped, &occluded);
+    stat_add(st, SMS_STAT_SOLUTIONS, 1);
+    stat_add(st, SMS_STAT_CLAMPED, clamped ? 1 : 0);
+    if (occluded) stat_add(st, SMS_STAT_FAILURE0 + WALK_OCCLUDED, 1);
+    if (v3_is_black(c)) return c;
+    vec3 d = chain_direction(rc, &ch);
+    int k = ch.k;
+    for (int n = 1; n <= max_trials; ++n) {
+        RS(Chain) tr;
+        vec3 dt = trial_direction(sc, rc, caster, lp->p, false, rng);
+        if (sms_walk_from(sc, rc, dt, caster, lp->p, wc, true, rng, &tr, st, &seed_ok) == WALK_OK && same_solution(chain_direction(rc, &tr), tr.k, d, k, wc->uniqueness))
+            return c * (float)n;
+    }
+    stat_add(st, SMS_STAT_TRIAL_CAP, 1);
+    return v3s(0.0f);
+}
+
+__kernel void sms_pass(SCENE_ARGS, __global const SMSRequest* requests, int slots, __global const SMSConfig* cfg, __global float4* out_rgb,
+                       __global int* out_nonfinite, PASS_CAUSTIC_ARG __global int* sms_stats, int num_pixels, uint seed) {
+    int gid = get_global_id(0);
+    if (gid >= num_pixels) return;
+    SCENE_INIT(sc);
+    WalkConfig wc = walk_config(&sc, cfg);
+    int st[SMS_STATS_N];
+    for (int i = 0; i < SMS_STATS_N; ++i) st[i] = 0;
+    vec3 sum = v3s(0.0f);
+    for (int r = 0; r < slots; ++r) {
+        __global const SMSRequest* rq = &requests[gid * slots + r];
+        if (rq->material < 0) continue;
+        Receiver rc = receiver_from_request(rq);
+        // Own random stream per request: (pixel, sample) of the path, salted by the slot.
+        Rng rng = rng_make((uint)rq->pixel, (uint)rq->sample, seed ^ SMS_RNG_SALT ^ ((uint)rq->slot * 0x85ebca6bu));
+        LightPoint lp = sms_light_point(&sc, &rng);
+        if (!lp.valid) continue;
+        vec3 est = v3s(0.0f);
+        for (int c = 0; c < sc.consts->num_shapes; ++c) {
+            if (!(sc.surf.shapes[c].flags & SHAPE_CASTER)) continue;
+#if defined(SMS_UNBIASED)
+            est += estimate_unbiased(&sc, &rc, c, &lp, &wc, cfg->max_trials, &rng, st);
+#elif defined(MNEE)
+            est += estimate_biased(&sc, &rc, c, &lp, &wc, 1, true, &rng, st);
+#else
+            est += estimate_biased(&sc, &rc, c, &lp, &wc, cfg->trials, false, &rng, st);
+#endif
+        }
+        vec3 c = est * rc.beta;
+        // A non-finite estimate is dropped and counted, like a non-finite path sample.
+        if (v3_isfinite(c)) sum += c;
+        else out_nonfinite[gid] += 1;
+    }
+    float4 acc = out_rgb[gid];
+    out_rgb[gid] = acc + v4_from3(sum, 0.0f);
+#ifdef CAUSTICS_LAYER
+    out_caustic[gid] = out_caustic[gid] + v4_from3(sum, 0.0f);
+#endif
+    for (int i = 0; i < SMS_STATS_N; ++i) sms_stats[gid * SMS_STATS_N + i] = st[i];
+}
