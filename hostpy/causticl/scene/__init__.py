@@ -1,1 +1,12 @@
-"""Scene model and loaders."""
+"""Scene model and loaders: `load_scene` turns a built-in name, a TOML scene or a Mitsuba XML
+file into a `Scene` (causticl.scene.model)."""
+
+from .infer import describe_inference, infer_flags
+from .loader import MAX_FILM_SIDE, apply_overrides, load_scene, scenes
+from .model import AnimationKey, Camera, Emitter, Material, NormalMap, RenderSettings, ReuseParams, Scene, Shape, SMSParams, Texture
+
+__all__ = [
+    "load_scene", "scenes", "apply_overrides", "describe_inference", "infer_flags", "MAX_FILM_SIDE",
+    "Scene", "Camera", "Shape", "Material", "Texture", "NormalMap", "Emitter",
+    "RenderSettings", "SMSParams", "ReuseParams", "AnimationKey",
+]

@@ -116,8 +116,8 @@ class Emitter:
     position: np.ndarray = field(default_factory=lambda: np.zeros(3))  # point
     direction: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 1.0]))  # directional: travel dir
     shape: int | None = None  # area: index of the shape in Scene.shapes
-    caustic: bool | None = None  # single-bounce SMS samples it (caustic_emitter_single); None = inferred
-    caustic_multi: bool | None = None  # multi-bounce SMS samples it (caustic_emitter_multi); None = inferred
+    caustic: bool | None = None  # SMS samples it (caustic_emitter_single or _multi); None = inferred
+    caustic_multi: bool | None = None  # caustic_emitter_multi: flagged for multi-bounce chains (implies caustic)
     name: str = ""
 
 
@@ -144,9 +144,9 @@ class Shape:
     uvs: np.ndarray | None = None
     flip_normals: bool = False
     emitter: int | None = None  # index into Scene.emitters for an area light
-    caster: bool | None = None  # SMS walks on it (caustic_caster_*); None = inferred
-    caster_multi: bool | None = None
-    bouncer: bool | None = None
+    caster: bool | None = None  # SMS walks on it (caustic_caster_single or _multi); None = inferred
+    caster_multi: bool | None = None  # caustic_caster_multi: first vertex of multi-bounce chains (implies caster)
+    bouncer: bool | None = None  # caustic_bouncer: a later vertex of a chain only (no seeds on it)
     receiver: bool | None = None  # SMS runs at shading points on it; None = inferred
     name: str = ""
     source: str = ""  # where it came from, for error messages

@@ -1,0 +1,388 @@
+"""Scene loading entry points: load_scene, built-in scene names, `--set KEY=VALUE` overrides.
+
+Also the pieces both file formats share (LoadContext: where a file is, how referenced files are
+resolved and checked, how missing textures are handled) and the final validation of a Scene.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+import os
+from dataclasses import dataclass, field
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+from . import model
+
+# Films above this many pixels per side are refused: 16384 x 16384 float4 accumulation is already
+# 4 GiB; anything larger is a typo (or a hostile file), not a render.
+MAX_FILM_SIDE = 16384
+
+METHODS = ("pt", "sms", "sms-unbiased", "mnee", "reuse")
+FOV_AXES = ("x", "y", "smaller", "larger", "diagonal")
+RFILTERS = ("box", "gaussian")
+CONSTRAINTS = ("angle", "halfvector")
+MISSING_TEXTURE_MODES = ("error", "gray")
+# What a missing colour texture becomes with missing_textures='gray'.
+MISSING_TEXTURE_GRAY = 0.5
+
+SCENE_SUFFIXES = (".toml", ".xml")
+
+
+@dataclass
+class LoadContext:
+    """Per-file state while parsing: the file (for messages), the folder relative paths start
+    from, the options that change how referenced files are treated, and collected warnings."""
+
+    file: Path
+    allow_outside_paths: bool = False
+    missing_textures: str = "error"
+    warnings: list[str] = field(default_factory=list)
+
+    @property
+    def base_dir(self) -> Path:
+        return self.file.parent
+
+    def where(self, line: int | None = None) -> str:
+        return f"{self.file}:{line}" if line else str(self.file)
+
+    def error(self, line: int | None, message: str) -> InputError:
+        return InputError(f"{self.where(line)}: {message}")
+
+    def resolve(self, name: str, what: str, line: int | None) -> Path:
+        """A file the scene refers to, relative to the scene's folder. Paths that leave the
+        folder (absolute, or climbing out with ..) are refused unless allow_outside_paths: a
+        scene file from elsewhere should not make the renderer read arbitrary files."""
+        if not name:
+            raise self.error(line, f"{what}: empty file name")
+        p = Path(name).expanduser()
+        full = Path(os.path.normpath(p if p.is_absolute() else self.base_dir / p))
+        base = Path(os.path.normpath(self.base_dir.absolute()))
+        if not self.allow_outside_paths:
+            try:
+                Path(os.path.normpath(full.absolute())).relative_to(base)
+            except ValueError:
+                raise self.error(
+                    line, f"{what} '{name}' lies outside the scene's folder {base} (allow it with allow_outside_paths=True)"
+                ) from None
+        return full
+
+    def existing_file(self, name: str, what: str, line: int | None) -> Path:
+        full = self.resolve(name, what, line)
+        if not full.is_file():
+            raise self.error(line, f"{what} '{name}' not found (looked for {full})")
+        return full
+
+    def texture_file(self, name: str, what: str, line: int | None) -> Path | None:
+        """Resolved path of a colour texture, or None when it is missing and missing textures
+        are replaced by gray (with a warning)."""
+        full = self.resolve(name, what, line)
+        if full.is_file():
+            return full
+        if self.missing_textures == "gray":
+            self.warnings.append(
+                f"{self.where(line)}: {what} '{name}' not found: using constant gray {MISSING_TEXTURE_GRAY} (textures.missing=gray)"
+            )
+            return None
+        raise self.error(line, f"{what} '{name}' not found (looked for {full}; load with textures.missing=gray to use gray)")
+
+
+def role_flags(single: bool | None, multi: bool | None) -> tuple[bool | None, bool | None]:
+    """The model's (role, multi) pair from a file's caustic_*_single / caustic_*_multi flags: the
+    role (Shape.caster, Emitter.caustic) holds if either flag does, and `multi` is kept; both
+    None when the file gives neither (then causticl.scene.infer decides)."""
+    if single is None and multi is None:
+        return None, None
+    return bool(single) or bool(multi), multi
+
+
+def gray_texture() -> model.Texture:
+    return model.Texture(kind="constant", value=np.full(3, MISSING_TEXTURE_GRAY))
+
+
+# ---------------------------------------------------------------------------------------------
+# Parameter overrides (`--set KEY=VALUE`)
+
+_SECTIONS = {"render": "render", "sms": "sms", "reuse": "reuse", "camera": "camera"}
+_TRUE = ("true", "1", "yes", "on")
+_FALSE = ("false", "0", "no", "off")
+
+
+def _is_pow2(n: int) -> bool:
+    return n >= 1 and (n & (n - 1)) == 0
+
+
+# key -> (predicate on the converted value, what is required); None values skip the check.
+_CHECKS = {
+    "render.method": (lambda v: v in METHODS, f"one of {', '.join(METHODS)}"),
+    "render.spp": (lambda v: v >= 1, "a positive integer"),
+    "render.time": (lambda v: v > 0 and math.isfinite(v), "a positive number of seconds"),
+    "render.max_depth": (lambda v: v >= 1, "at least 1"),
+    "render.rr_depth": (lambda v: v >= 1, "at least 1"),
+    "render.seed": (lambda v: v >= 0, "non-negative"),
+    "sms.trials": (lambda v: v >= 1, "a positive integer"),
+    "sms.max_trials": (lambda v: v >= 1, "a positive integer"),
+    "sms.max_iterations": (lambda v: v >= 1, "a positive integer"),
+    "sms.solver_threshold": (lambda v: v > 0 and math.isfinite(v), "a positive number"),
+    "sms.uniqueness_threshold": (lambda v: v > 0 and math.isfinite(v), "a positive number"),
+    "sms.constraint": (lambda v: v in CONSTRAINTS, f"one of {', '.join(CONSTRAINTS)}"),
+    "sms.max_chain": (lambda v: v >= 1, "a positive integer"),
+    "reuse.phase1_spp": (lambda v: v >= 1, "a positive integer"),
+    "reuse.size": (_is_pow2, "a power of two"),
+    "reuse.trials": (lambda v: v >= 1, "a positive integer"),
+    "reuse.dedup_threshold": (lambda v: v > 0 and math.isfinite(v), "a positive number"),
+    "reuse.max_age": (lambda v: v >= 0, "non-negative"),
+    "camera.fov": (lambda v: 0 < v < 180, "between 0 and 180 degrees"),
+    "camera.fov_axis": (lambda v: v in FOV_AXES, f"one of {', '.join(FOV_AXES)}"),
+    "camera.near_clip": (lambda v: v > 0 and math.isfinite(v), "a positive number"),
+    "camera.far_clip": (lambda v: v > 0, "a positive number"),
+    "camera.width": (lambda v: 1 <= v <= MAX_FILM_SIDE, f"between 1 and {MAX_FILM_SIDE} pixels"),
+    "camera.height": (lambda v: 1 <= v <= MAX_FILM_SIDE, f"between 1 and {MAX_FILM_SIDE} pixels"),
+    "camera.rfilter": (lambda v: v in RFILTERS, f"one of {', '.join(RFILTERS)}"),
+    "camera.filter_stddev": (lambda v: v > 0 and math.isfinite(v), "a positive number"),
+}
+
+# Overridable fields: the plain scalars of these dataclasses (no arrays, no matrices).
+_SCALAR_TYPES = {"int", "float", "str", "bool"}
+
+
+def _field_types(obj) -> dict[str, tuple[str, bool]]:
+    out = {}
+    for f in dataclasses.fields(obj):
+        parts = [p.strip() for p in str(f.type).split("|")]
+        optional = "None" in parts
+        base = [p for p in parts if p != "None"]
+        if len(base) == 1 and base[0] in _SCALAR_TYPES:
+            out[f.name] = (base[0], optional)
+    return out
+
+
+_TYPE_WORDS = {"int": "an integer", "float": "a number", "bool": "true or false", "str": "a string"}
+
+
+def _convert(key: str, value, typ: str, optional: bool):
+    """`value` (text from the command line, or a Python value) as the field type `typ`."""
+    bad = InputError(f"{key}={value!r}: expected {'none or ' if optional else ''}{_TYPE_WORDS[typ]}")
+    if value is None or (isinstance(value, str) and value.strip().lower() in ("none", "auto") and optional):
+        if optional:
+            return None
+        raise bad
+    if typ == "bool":
+        if isinstance(value, bool):
+            return value
+        if isinstance(value, str) and value.strip().lower() in _TRUE + _FALSE:
+            return value.strip().lower() in _TRUE
+        raise bad
+    if typ == "int":
+        if isinstance(value, bool):
+            raise bad
+        if isinstance(value, (int, np.integer)):
+            return int(value)
+        try:
+            f = float(value)
+        except (TypeError, ValueError):
+            raise bad from None
+        if not (math.isfinite(f) and f == int(f)):
+            raise bad
+        return int(f)
+    if typ == "float":
+        if isinstance(value, bool):
+            raise bad
+        try:
+            f = float(value)
+        except (TypeError, ValueError):
+            raise bad from None
+        if math.isnan(f):
+            raise bad
+        return f
+    if not isinstance(value, str):
+        raise bad
+    return value.strip()
+
+
+def normalize_key(key: str) -> str:
+    """`sms__trials` (usable as a Python keyword) is the same key as `sms.trials`."""
+    return key.strip().replace("__", ".")
+
+
+def check_params(scene: model.Scene, keys=None) -> None:
+    """Range and choice checks of the overridable parameters (all, or the given keys)."""
+    for key, (pred, need) in _CHECKS.items():
+        if keys is not None and key not in keys:
+            continue
+        section, name = key.split(".", 1)
+        value = getattr(getattr(scene, _SECTIONS[section]), name)
+        if value is not None and not pred(value):
+            raise InputError(f"{key}={value!r}: must be {need}")
+
+
+def apply_overrides(scene: model.Scene, overrides: dict) -> model.Scene:
+    """Applies `{'sms.trials': '16', 'render.max_depth': 4, ...}` to the scene's parameter
+    dataclasses (render, sms, reuse, camera), converting strings to the field's type. An unknown
+    key is an InputError naming it. Returns the same scene, changed in place."""
+    applied = []
+    for raw_key, value in overrides.items():
+        key = normalize_key(raw_key)
+        if key.startswith("param.") or key == "textures.missing":
+            raise InputError(f"{key}: takes effect only while a scene file is read; pass it to load_scene")
+        section, _, name = key.partition(".")
+        if section not in _SECTIONS or not name:
+            raise InputError(f"unknown parameter '{key}' (known sections: {', '.join(_SECTIONS)}, param.NAME, textures.missing)")
+        target = getattr(scene, _SECTIONS[section])
+        types = _field_types(target)
+        if name not in types:
+            raise InputError(f"unknown parameter '{key}' (known in {section}: {', '.join(sorted(types))})")
+        typ, optional = types[name]
+        setattr(target, name, _convert(key, value, typ, optional))
+        if section == "camera" and name in ("width", "height"):
+            target.crop_size, target.crop_offset = None, (0, 0)
+        applied.append(key)
+    check_params(scene, applied)
+    return scene
+
+
+# ---------------------------------------------------------------------------------------------
+# Validation shared by both formats
+
+
+def check_film(ctx_where: str, width, height, what: str = "film") -> None:
+    for side, v in (("width", width), ("height", height)):
+        if isinstance(v, bool) or not isinstance(v, (int, np.integer)):
+            raise InputError(f"{ctx_where}: {what} {side} must be an integer, got {v!r}")
+        if v < 1:
+            raise InputError(f"{ctx_where}: {what} {side} {v} must be at least 1")
+        if v > MAX_FILM_SIDE:
+            raise InputError(f"{ctx_where}: {what} {side} {v} exceeds the limit of {MAX_FILM_SIDE} pixels per side")
+
+
+def check_crop(ctx_where: str, cam: model.Camera) -> None:
+    """Normalises a crop covering the whole film to no crop; refuses one that leaves the film."""
+    if cam.crop_size is None:
+        if cam.crop_offset != (0, 0):
+            raise InputError(f"{ctx_where}: film crop offset {cam.crop_offset} given without a crop size")
+        return
+    (ox, oy), (cw, ch) = cam.crop_offset, cam.crop_size
+    if min(ox, oy) < 0 or cw < 1 or ch < 1 or ox + cw > cam.width or oy + ch > cam.height:
+        raise InputError(
+            f"{ctx_where}: film crop (offset {ox},{oy}, size {cw}x{ch}) does not fit the {cam.width}x{cam.height} film"
+        )
+    if (ox, oy) == (0, 0) and (cw, ch) == (cam.width, cam.height):
+        cam.crop_size = None
+
+
+def validate_scene(scene: model.Scene, where: str) -> None:
+    if not scene.emitters:
+        raise InputError(f"{where}: the scene has no light (give a shape an area emitter, or add a point, directional or constant emitter)")
+    cam = scene.camera
+    check_film(where, cam.width, cam.height)
+    check_crop(where, cam)
+    if cam.fov_axis not in FOV_AXES:
+        raise InputError(f"{where}: camera fov_axis '{cam.fov_axis}' must be one of {', '.join(FOV_AXES)}")
+    if not np.isfinite(cam.to_world).all() or abs(np.linalg.det(cam.to_world[:3, :3])) == 0.0:
+        raise InputError(f"{where}: camera to_world is singular or not finite")
+    for i, s in enumerate(scene.shapes):
+        if not 0 <= s.material < len(scene.materials):
+            raise InputError(f"{where}: shape {s.name or i} refers to material {s.material}, which does not exist")
+    check_params(scene)
+
+
+# ---------------------------------------------------------------------------------------------
+# Entry points
+
+
+def scenes() -> list[str]:
+    """Names of the built-in scenes (files in the package's scenes folder)."""
+    from ..kernelsrc import package_data_dir
+
+    try:
+        folder = package_data_dir("scenes")
+    except FileNotFoundError:
+        return []
+    return sorted({p.stem for p in folder.iterdir() if p.suffix in SCENE_SUFFIXES and p.is_file()})
+
+
+def _find_scene_file(name_or_path) -> tuple[Path, bool]:
+    """-> (path, is_builtin). A bare name (no suffix, no folder) is a built-in scene."""
+    p = Path(name_or_path)
+    if isinstance(name_or_path, str) and p.suffix == "" and p.name == name_or_path:
+        from ..kernelsrc import package_data_dir
+
+        try:
+            folder = package_data_dir("scenes")
+        except FileNotFoundError:
+            folder = None
+        if folder is not None:
+            for suffix in SCENE_SUFFIXES:
+                cand = folder / f"{name_or_path}{suffix}"
+                if cand.is_file():
+                    return cand, True
+        known = ", ".join(scenes()) or "none installed"
+        raise InputError(f"unknown scene '{name_or_path}' (built-in scenes: {known}; or give a .toml or .xml path)")
+    if p.suffix.lower() not in SCENE_SUFFIXES:
+        raise InputError(f"{p}: unsupported scene file type '{p.suffix}' (expected .toml or Mitsuba .xml)")
+    if not p.is_file():
+        raise InputError(f"{p}: scene file not found")
+    return p, False
+
+
+def load_scene(
+    name_or_path,
+    *,
+    width: int | None = None,
+    height: int | None = None,
+    allow_outside_paths: bool = False,
+    missing_textures: str | None = None,
+    **overrides,
+) -> model.Scene:
+    """Loads a built-in scene by name or a `.toml` / Mitsuba `.xml` file.
+
+    width/height replace the film size and drop any crop (only one of them given: the other
+    follows the film's aspect ratio). `overrides` are `--set` style keys, dotted or with `__`
+    for the dot: `sms.trials=16`, `render.max_depth=4`, `param.light_angle=-40` (a Mitsuba
+    `<default>` parameter), `textures.missing=gray` (same as missing_textures='gray': a colour
+    texture file that is missing becomes constant 0.5 gray, with a warning in scene.warnings).
+    """
+    from . import infer
+
+    path, _builtin = _find_scene_file(name_or_path)
+    params, rest = {}, {}
+    for raw_key, value in overrides.items():
+        key = normalize_key(raw_key)
+        if key.startswith("param."):
+            params[key[len("param."):]] = value
+        elif key == "textures.missing":
+            missing_textures = value
+        else:
+            rest[key] = value
+    mode = "error" if missing_textures is None else str(missing_textures).strip().lower()
+    if mode not in MISSING_TEXTURE_MODES:
+        raise InputError(f"textures.missing={missing_textures!r}: must be one of {', '.join(MISSING_TEXTURE_MODES)}")
+    ctx = LoadContext(file=path, allow_outside_paths=allow_outside_paths, missing_textures=mode)
+
+    if path.suffix.lower() == ".xml":
+        from .mitsuba_xml import parse_xml_scene
+
+        scene = parse_xml_scene(ctx, params)
+    else:
+        from .toml_format import parse_toml_scene
+
+        if params:
+            raise InputError(f"param.{next(iter(params))}: {path} is a TOML scene, which has no parameters")
+        scene = parse_toml_scene(ctx)
+    scene.path = path
+    scene.warnings = ctx.warnings + scene.warnings
+    validate_scene(scene, str(path))
+
+    cam = scene.camera
+    if width is not None or height is not None:
+        w = width if width is not None else max(1, round(height * cam.width / cam.height))
+        h = height if height is not None else max(1, round(width * cam.height / cam.width))
+        check_film(f"{path} (width/height override)", w, h)
+        cam.width, cam.height = int(w), int(h)
+        cam.crop_size, cam.crop_offset = None, (0, 0)
+    apply_overrides(scene, rest)
+    infer.infer_flags(scene)
+    return scene

@@ -1,0 +1,176 @@
+"""Triangle meshes from OBJ, PLY or GLB files (through trimesh), in world space.
+
+Files are read with process=False so vertex order, duplicated seam vertices and the file's
+normals are kept (merging vertices would change which normals and uvs are interpolated). Normals
+the file gives are kept; missing ones are computed area-weighted. Positions go through `to_world`,
+normals through its inverse transpose, as Mitsuba does.
+"""
+
+from __future__ import annotations
+
+import warnings as _pywarnings
+from dataclasses import dataclass
+from pathlib import Path
+
+import numpy as np
+
+from ..errors import InputError
+from . import transform as tf
+
+MESH_SUFFIXES = (".obj", ".ply", ".glb", ".gltf")
+
+# Twice a triangle's area over its longest edge squared (a shape measure independent of scale):
+# below this the three corners are collinear or coincide up to float64 rounding and the triangle
+# has no normal; such triangles are dropped (and counted).
+DEGENERATE_AREA_RATIO = 1e-12
+
+
+@dataclass
+class MeshData:
+    vertices: np.ndarray  # (N, 3) float64, world space
+    faces: np.ndarray  # (M, 3) int64
+    normals: np.ndarray | None  # (N, 3) unit, world space; None with face_normals
+    uvs: np.ndarray | None  # (N, 2)
+    dropped_degenerate: int  # zero-area triangles removed
+    normals_from_file: bool
+
+
+def _read_trimesh(path: Path, label: str):
+    import trimesh
+
+    try:
+        with _pywarnings.catch_warnings():
+            _pywarnings.simplefilter("ignore")
+            loaded = trimesh.load(str(path), process=False, maintain_order=True)
+    except Exception as e:  # trimesh raises many types for malformed files
+        detail = " ".join(str(e).split())  # messages stay one line
+        raise InputError(f"{label}: cannot read mesh file: {type(e).__name__}: {detail}") from None
+    parts = []
+    if isinstance(loaded, trimesh.Scene):
+        # A scene (GLB, or an OBJ with several objects): each geometry with its node transform.
+        for node in loaded.graph.nodes_geometry:
+            matrix, geom_name = loaded.graph[node]
+            geom = loaded.geometry[geom_name]
+            if isinstance(geom, trimesh.Trimesh):
+                parts.append((geom, np.asarray(matrix, dtype=np.float64)))
+    elif isinstance(loaded, trimesh.Trimesh):
+        parts.append((loaded, np.eye(4)))
+    else:
+        raise InputError(f"{label}: the file holds no triangle mesh (found {type(loaded).__name__})")
+    return parts
+
+
+def _uv_of(geom) -> np.ndarray | None:
+    uv = getattr(geom.visual, "uv", None)
+    if uv is None:
+        return None
+    uv = np.asarray(uv, dtype=np.float64)
+    if uv.shape != (len(geom.vertices), 2):
+        return None
+    return uv
+
+
+def area_weighted_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray:
+    """Vertex normals as the sum of adjacent face normals weighted by face area, normalised.
+
+    cross(e1, e2) already has length 2·area, so summing the raw cross products weights by area.
+    Vertices no face uses get +z (they are never shaded).
+    """
+    v0, v1, v2 = (vertices[faces[:, i]] for i in range(3))
+    fn = np.cross(v1 - v0, v2 - v0)
+    acc = np.zeros_like(vertices)
+    for i in range(3):
+        np.add.at(acc, faces[:, i], fn)
+    length = np.linalg.norm(acc, axis=1)
+    unused = length == 0.0
+    acc[unused] = (0.0, 0.0, 1.0)
+    length[unused] = 1.0
+    return acc / length[:, None]
+
+
+def load_mesh(
+    path: Path | str,
+    *,
+    to_world: np.ndarray | None = None,
+    face_normals: bool = False,
+    flip_tex_coords: bool = False,
+    label: str | None = None,
+) -> MeshData:
+    """Reads a mesh file into world space. `label` names the file in messages (the path as the
+    scene wrote it). Raises InputError for a missing or unreadable file, non-finite data, no
+    faces or out-of-range indices."""
+    path = Path(path)
+    label = label or str(path)
+    if path.suffix.lower() not in MESH_SUFFIXES:
+        raise InputError(f"{label}: unsupported mesh format '{path.suffix}' (supported: {', '.join(MESH_SUFFIXES)})")
+    if not path.is_file():
+        raise InputError(f"{label}: mesh file not found (looked for {path})")
+    m = np.eye(4) if to_world is None else np.asarray(to_world, dtype=np.float64)
+
+    verts, faces, norms, uvs = [], [], [], []
+    have_normals, have_uvs, offset = True, True, 0
+    for geom, node_matrix in _read_trimesh(path, label):
+        v = np.asarray(geom.vertices, dtype=np.float64)
+        f = np.asarray(geom.faces, dtype=np.int64).reshape(-1, 3)
+        bad = ~np.isfinite(v).all(axis=1)
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise InputError(f"{label}: vertex {i + offset} is not finite ({v[i].tolist()}); {int(bad.sum())} such vertices")
+        if f.size and (f.min() < 0 or f.max() >= len(v)):
+            raise InputError(f"{label}: a face refers to a vertex index outside 0..{len(v) - 1}")
+        # trimesh keeps normals that came from the file in its cache and computes them lazily
+        # otherwise; the cache is the only place that tells the two apart.
+        if "vertex_normals" in geom._cache:
+            n = np.asarray(geom.vertex_normals, dtype=np.float64)
+            norms.append(tf.transform_normal(node_matrix, n))
+        else:
+            have_normals = False
+        uv = _uv_of(geom)
+        if uv is None:
+            have_uvs = False
+        else:
+            uvs.append(uv)
+        verts.append(tf.transform_point(node_matrix, v))
+        faces.append(f + offset)
+        offset += len(v)
+
+    if not verts or sum(len(f) for f in faces) == 0:
+        raise InputError(f"{label}: the mesh has no faces")
+    vertices = np.concatenate(verts)
+    faces_all = np.concatenate(faces)
+    normals = np.concatenate(norms) if have_normals and norms else None
+    if normals is not None:
+        length = np.linalg.norm(normals, axis=1)
+        bad = ~(np.isfinite(length) & (length > 0.0))
+        if bad.any():
+            i = int(np.flatnonzero(bad)[0])
+            raise InputError(f"{label}: vertex normal {i} is zero or not finite ({normals[i].tolist()})")
+    uv_all = np.concatenate(uvs) if have_uvs and uvs else None
+    if uv_all is not None:
+        if not np.isfinite(uv_all).all():
+            raise InputError(f"{label}: texture coordinates are not finite")
+        if flip_tex_coords:
+            uv_all = uv_all.copy()
+            uv_all[:, 1] = 1.0 - uv_all[:, 1]
+
+    world_v = tf.transform_point(m, vertices)
+    if not np.isfinite(world_v).all():
+        raise InputError(f"{label}: vertices are not finite after the shape's to_world transform")
+
+    v0, v1, v2 = (world_v[faces_all[:, i]] for i in range(3))
+    twice_area = np.linalg.norm(np.cross(v1 - v0, v2 - v0), axis=1)
+    longest = np.max(np.stack([np.sum((v1 - v0) ** 2, 1), np.sum((v2 - v1) ** 2, 1), np.sum((v0 - v2) ** 2, 1)]), axis=0)
+    degenerate = ~(twice_area > DEGENERATE_AREA_RATIO * longest)
+    dropped = int(degenerate.sum())
+    faces_all = faces_all[~degenerate]
+    if len(faces_all) == 0:
+        raise InputError(f"{label}: all {dropped} triangles have zero area")
+
+    from_file = normals is not None
+    if face_normals:
+        world_n = None
+    elif normals is not None:
+        world_n = tf.transform_normal(m, normals)
+    else:
+        world_n = area_weighted_normals(world_v, faces_all)
+    return MeshData(world_v, faces_all, world_n, uv_all, dropped, from_file)
