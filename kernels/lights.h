@@ -111,6 +111,15 @@ inline float env_light_pdf(const SceneData* sc) {
 #endif
 }
 
+// Shadow rays stop this fraction short of the light point so as not to hit the emitter itself.
+#define SHADOW_RAY_SHORTEN 1e-4f
+
+inline bool shadow_ray_blocked(const SceneData* sc, vec3 p, vec3 ng, int prim, vec3 wi, float dist) {
+    vec3 o = offset_ray_origin(p, ng, wi);
+    float tmax = dist < INF_F ? dist * (1.0f - SHADOW_RAY_SHORTEN) : INF_F;
+    return trace_any(&sc->geom, o, wi, tmax, prim);
+}
+
 inline float mis_power(float a, float b) {
     float a2 = a * a, b2 = b * b;
     return a2 > 0.0f ? a2 / (a2 + b2) : 0.0f;

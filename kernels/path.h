@@ -17,8 +17,6 @@
 
 // Hard cap on path vertices when max_depth is -1: Russian roulette ends paths long before it.
 #define PATH_DEPTH_CAP 1024
-// Shadow rays stop this fraction short of the light point so as not to hit the emitter itself.
-#define SHADOW_RAY_SHORTEN 1e-4f
 
 // Caustic-layer bookkeeping: light reaching a diffuse vertex through specular casters only.
 #define CAUSTIC_NONE 0
@@ -65,11 +63,6 @@ inline void write_sms_request(PathCtx* ctx, int slot, const SurfaceHit* sh, Fram
 }
 #endif
 
-inline bool shadow_ray_blocked(const SceneData* sc, vec3 p, vec3 ng, int prim, vec3 wi, float dist) {
-    vec3 o = offset_ray_origin(p, ng, wi);
-    float tmax = dist < INF_F ? dist * (1.0f - SHADOW_RAY_SHORTEN) : INF_F;
-    return trace_any(&sc->geom, o, wi, tmax, prim);
-}
 
 inline PathResult trace_path(const SceneData* sc, vec3 o, vec3 d, Rng* rng, PathCtx* ctx) {
     PathResult res;

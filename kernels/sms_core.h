@@ -210,12 +210,16 @@ inline vec3 chain_throughput(const SceneData* sc, const RS(Chain)* ch, vec3 x0, 
         __global const Material* m = &sc->materials[v->material];
         float ci = v3_dot(wi, n);
         if (v->eta == RL(1.0)) {
+#if defined(HAS_CONDUCTOR) || defined(HAS_ROUGHCONDUCTOR)
             if (!(ci > 0.0f)) return v3s(0.0f);  // a one-sided mirror seen from behind
             T *= fresnel_conductor(ci, v3_from4(m->eta), v3_from4(m->k)) * v3_from4(m->color);
+#endif
         } else {
+#if defined(HAS_DIELECTRIC) || defined(HAS_ROUGHDIELECTRIC)
             float cos_t, eta_it, eta_ti;
             float F = fresnel_dielectric(ci, m->eta.x, &cos_t, &eta_it, &eta_ti);
             T *= v3_from4(m->color2) * ((1.0f - F) * eta_ti * eta_ti);
+#endif
         }
     }
     return T;

@@ -29,9 +29,9 @@ def __getattr__(name):
 
         return getattr(_imageio, name)
     if name == "manifold":
-        from . import manifold
+        import importlib
 
-        return manifold
+        return importlib.import_module(".manifold", __name__)
     raise AttributeError(f"module 'causticl' has no attribute {name!r}")
 
 

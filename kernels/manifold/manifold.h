@@ -2,6 +2,7 @@
 // (devices with cl_khr_fp64). Code after this header uses RS(...) names in that precision.
 #pragma once
 #include "scene.h"
+#include "geometry/frame.h"
 #ifdef WALK_FP64
 #pragma OPENCL EXTENSION cl_khr_fp64 : enable
 #define REAL_DOUBLE

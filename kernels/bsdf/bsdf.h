@@ -1,0 +1,150 @@
+// The BSDF interface: one sample / eval / pdf for every material kind, dispatched on
+// Material.kind, with Mitsuba 3's scalar_rgb semantics. Directions live in the local shading frame
+// (z = shading normal), are unit length and point away from the surface; wi is the direction the
+// path came from (camera side), wo the other one (Mitsuba's si.wi / wo).
+//
+// Feature switches from the host (HAS_DIFFUSE, HAS_CONDUCTOR, HAS_ROUGHCONDUCTOR, HAS_DIELECTRIC,
+// HAS_ROUGHDIELECTRIC) decide which kinds are compiled in; any subset builds, and a kind left out
+// dispatches to "no sample" / zero.
+#pragma once
+
+#include "common/math.h"
+#include "common/structs.h"
+
+#if defined(HAS_ROUGHCONDUCTOR) || defined(HAS_ROUGHDIELECTRIC)
+#ifndef HAS_MICROFACET
+#define HAS_MICROFACET 1
+#endif
+#endif
+
+// ---- BSDFSample.flags (0: no sample) ----
+#define BSDF_REFLECTION 1
+#define BSDF_TRANSMISSION 2
+#define BSDF_DELTA 4
+#define BSDF_DIFFUSE 8
+#define BSDF_GLOSSY 16
+
+typedef struct {
+    vec3 wo;
+    vec3 weight;  // f |cos(wo)| / pdf; for delta lobes the discrete weight
+    float pdf;    // solid-angle density; for delta lobes the discrete probability of the lobe
+    float eta;    // relative IOR crossed: 1 for reflection, eta_it for transmission (Mitsuba's bs.eta)
+    int flags;
+} BSDFSample;
+
+inline BSDFSample bsdf_no_sample(void) {
+    BSDFSample bs;
+    bs.wo = v3s(0.0f);
+    bs.weight = v3s(0.0f);
+    bs.pdf = 0.0f;
+    bs.eta = 1.0f;
+    bs.flags = 0;
+    return bs;
+}
+
+#include "bsdf/fresnel.h"
+#include "bsdf/microfacet.h"
+#include "bsdf/diffuse.h"
+#include "bsdf/conductor.h"
+#include "bsdf/dielectric.h"
+
+// Smooth conductors and dielectrics: only bsdf_sample sees them; eval and pdf are 0.
+inline bool bsdf_is_delta(const Material* m) {
+#ifdef HAS_CONDUCTOR
+    if (m->kind == MAT_CONDUCTOR) return true;
+#endif
+#ifdef HAS_DIELECTRIC
+    if (m->kind == MAT_DIELECTRIC) return true;
+#endif
+    return false;
+}
+
+// Mitsuba's "twosided" around a reflecting BSDF: seen from below, the surface behaves as seen
+// from above with both directions mirrored through the tangent plane. Without MAT_TWOSIDED a
+// reflecting BSDF is black from below. Dielectrics are two-sided by nature and ignore the flag.
+inline bool bsdf_flip_side(const Material* m, vec3 wi) {
+    return (m->flags & MAT_TWOSIDED) && wi.z < 0.0f && m->kind != MAT_DIELECTRIC && m->kind != MAT_ROUGHDIELECTRIC;
+}
+
+inline BSDFSample bsdf_sample(const Material* m, vec3 base_color, vec3 wi, float u_lobe, float2 u) {
+    BSDFSample bs = bsdf_no_sample();
+    bool flip = bsdf_flip_side(m, wi);
+    vec3 wi_up = flip ? v3(wi.x, wi.y, -wi.z) : wi;
+    switch (m->kind) {
+#ifdef HAS_DIFFUSE
+    case MAT_DIFFUSE:
+        bs = diffuse_sample(base_color, wi_up, u);
+        break;
+#endif
+#ifdef HAS_CONDUCTOR
+    case MAT_CONDUCTOR:
+        bs = conductor_sample(m, wi_up);
+        break;
+#endif
+#ifdef HAS_ROUGHCONDUCTOR
+    case MAT_ROUGHCONDUCTOR:
+        bs = roughconductor_sample(m, wi_up, u);
+        break;
+#endif
+#ifdef HAS_DIELECTRIC
+    case MAT_DIELECTRIC:
+        return dielectric_sample(m, wi, u_lobe);
+#endif
+#ifdef HAS_ROUGHDIELECTRIC
+    case MAT_ROUGHDIELECTRIC:
+        return roughdielectric_sample(m, wi, u_lobe, u);
+#endif
+    default:
+        break;
+    }
+    if (flip) bs.wo.z = -bs.wo.z;
+    return bs;
+}
+
+// f(wi, wo) |cos(wo)|; 0 for delta lobes.
+inline vec3 bsdf_eval(const Material* m, vec3 base_color, vec3 wi, vec3 wo) {
+    if (bsdf_flip_side(m, wi)) {
+        wi.z = -wi.z;
+        wo.z = -wo.z;
+    }
+    switch (m->kind) {
+#ifdef HAS_DIFFUSE
+    case MAT_DIFFUSE:
+        return diffuse_eval(base_color, wi, wo);
+#endif
+#ifdef HAS_ROUGHCONDUCTOR
+    case MAT_ROUGHCONDUCTOR:
+        return roughconductor_eval(m, wi, wo);
+#endif
+#ifdef HAS_ROUGHDIELECTRIC
+    case MAT_ROUGHDIELECTRIC:
+        return roughdielectric_eval(m, wi, wo);
+#endif
+    default:
+        return v3s(0.0f);
+    }
+}
+
+// Solid-angle density of bsdf_sample's wo (all lobes together); 0 for delta lobes.
+inline float bsdf_pdf(const Material* m, vec3 wi, vec3 wo) {
+    if (bsdf_flip_side(m, wi)) {
+        wi.z = -wi.z;
+        wo.z = -wo.z;
+    }
+    switch (m->kind) {
+#ifdef HAS_DIFFUSE
+    case MAT_DIFFUSE:
+        return diffuse_pdf(wi, wo);
+#endif
+#ifdef HAS_ROUGHCONDUCTOR
+    case MAT_ROUGHCONDUCTOR:
+        return roughconductor_pdf(m, wi, wo);
+#endif
+#ifdef HAS_ROUGHDIELECTRIC
+    case MAT_ROUGHDIELECTRIC:
+        return roughdielectric_pdf(m, wi, wo);
+#endif
+    default:
+        return 0.0f;
+    }
+}
