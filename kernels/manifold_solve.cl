@@ -45,7 +45,7 @@ __kernel void manifold_solve(SCENE_ARGS, __global const float4* shading_points, 
     Rng rng = rng_make((uint)gid, 0u, 0x51ed270bu);
     RS(Chain) ch;
     bool seed_ok;
-    int e = sms_walk_from(&sc, &rc, dir, caster, xl, &wc, true, &rng, &ch, st, &seed_ok);
+    int e = sms_walk_from(&sc, &rc, dir, caster, v3(0.0f, 0.0f, 1.0f), xl, &wc, true, &rng, &ch, st, &seed_ok);
     for (int i = 0; i < MAX_CHAIN; ++i) {
         vec3 p = i < ch.k ? RS(r3_to_f3)(ch.v[i].p) : v3s(NAN);
         out_vertices[gid * MAX_CHAIN + i] = v4_from3(p, 0.0f);

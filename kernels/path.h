@@ -45,6 +45,13 @@ inline bool sms_covers(const SceneData* sc, int sms_depth, bool sms_chain, int k
     return sms_depth >= 0 && sms_chain && k >= 1 && k <= MAX_CHAIN && light >= 0 && (sc->lights[light].flags & LIGHT_CAUSTIC);
 }
 
+// SMS chains refract at dielectrics and reflect at conductors (the walk's post-check); a path
+// that scatters otherwise at a caster (a glass surface's Fresnel reflection) is not SMS's.
+inline bool sms_event(const Material* m, bool transmits) {
+    bool dielectric = m->kind == MAT_DIELECTRIC || m->kind == MAT_ROUGHDIELECTRIC;
+    return transmits == dielectric;
+}
+
 inline void write_sms_request(PathCtx* ctx, int slot, const SurfaceHit* sh, Frame f, vec3 wi, vec3 beta, vec3 base, int material, int depth) {
     __global SMSRequest* rq = &ctx->req[slot];
     rq->p = v4_from3(sh->p, 0.0f);
@@ -131,7 +138,8 @@ inline PathResult trace_path(const SceneData* sc, vec3 o, vec3 d, Rng* rng, Path
                 vec3 fv = bsdf_eval(m, base, wi, wo);
                 bool nee_covered = false;
 #ifdef SMS
-                nee_covered = is_caster && sms_covers(sc, sms_depth, sms_chain, depth - sms_depth, ls.light);
+                bool nee_transmits = v3_dot(sh.ng, -d) * v3_dot(sh.ng, ls.wi) < 0.0f;
+                nee_covered = is_caster && sms_event(m, nee_transmits) && sms_covers(sc, sms_depth, sms_chain, depth - sms_depth, ls.light);
 #endif
                 if (!nee_covered && !v3_is_black(fv) && !shadow_ray_blocked(sc, sh.p, sh.ng, sh.prim, ls.wi, ls.dist)) {
                     float w = ls.delta ? 1.0f : mis_power(ls.pdf, bsdf_pdf(m, wi, wo));
@@ -164,6 +172,9 @@ inline PathResult trace_path(const SceneData* sc, vec3 o, vec3 d, Rng* rng, Path
         bool transmit = (bs.flags & BSDF_TRANSMISSION) != 0;
         float side_in = v3_dot(-d, sh.ng), side_out = v3_dot(wo_world, sh.ng);
         if (transmit ? (side_in * side_out >= 0.0f) : (side_in * side_out <= 0.0f)) break;
+#ifdef SMS
+        if (is_caster && !sms_event(m, transmit)) sms_chain = false;
+#endif
         beta *= bs.weight;
         eta *= bs.eta;
         prev_delta = (bs.flags & BSDF_DELTA) != 0;

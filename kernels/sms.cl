@@ -6,6 +6,7 @@
 // Biased SMS (notes 5.1): M trials per caster, distinct solutions summed, no 1/M.
 inline vec3 estimate_biased(const SceneData* sc, const Receiver* rc, int caster, const LightPoint* lp, const WalkConfig* wc, int trials, bool mnee,
                             Rng* rng, int* st) {
+    CasterOffset co = caster_offset(sc, caster, rng);
     vec3 sum = v3s(0.0f);
     vec3 dirs[SMS_MAX_SOLUTIONS];
     int lens[SMS_MAX_SOLUTIONS];
@@ -14,7 +15,7 @@ inline vec3 estimate_biased(const SceneData* sc, const Receiver* rc, int caster,
         RS(Chain) ch;
         bool seed_ok;
         vec3 d0 = trial_direction(sc, rc, caster, lp->p, mnee, rng);
-        int e = sms_walk_from(sc, rc, d0, caster, lp->p, wc, true, rng, &ch, st, &seed_ok);
+        int e = sms_walk_from(sc, rc, d0, caster, co.m, lp->p, wc, true, rng, &ch, st, &seed_ok);
         if (e != WALK_OK) continue;
         vec3 d = chain_direction(rc, &ch);
         bool seen = false;
@@ -24,7 +25,7 @@ inline vec3 estimate_biased(const SceneData* sc, const Receiver* rc, int caster,
         lens[nsol] = ch.k;
         nsol += 1;
         bool clamped, occluded;
-        vec3 c = sms_contribution(sc, rc, &ch, lp, wc, &clamped, &occluded);
+        vec3 c = sms_contribution(sc, rc, &ch, lp, &co, wc, &clamped, &occluded);
         stat_add(st, SMS_STAT_SOLUTIONS, 1);
         stat_add(st, SMS_STAT_CLAMPED, clamped ? 1 : 0);
         if (occluded) stat_add(st, SMS_STAT_FAILURE0 + WALK_OCCLUDED, 1);
@@ -37,12 +38,13 @@ inline vec3 estimate_biased(const SceneData* sc, const Receiver* rc, int caster,
 // find it again, an unbiased estimate of 1/p. A cap on the trials (counted) bounds the loop.
 inline vec3 estimate_unbiased(const SceneData* sc, const Receiver* rc, int caster, const LightPoint* lp, const WalkConfig* wc, int max_trials, Rng* rng,
                               int* st) {
+    CasterOffset co = caster_offset(sc, caster, rng);
     RS(Chain) ch;
     bool seed_ok;
     vec3 d0 = trial_direction(sc, rc, caster, lp->p, false, rng);
-    if (sms_walk_from(sc, rc, d0, caster, lp->p, wc, true, rng, &ch, st, &seed_ok) != WALK_OK) return v3s(0.0f);
+    if (sms_walk_from(sc, rc, d0, caster, co.m, lp->p, wc, true, rng, &ch, st, &seed_ok) != WALK_OK) return v3s(0.0f);
     bool clamped, occluded;
-    vec3 c = sms_contribution(sc, rc, &ch, lp, wc, &clamped, &occluded);
+    vec3 c = sms_contribution(sc, rc, &ch, lp, &co, wc, &clamped, &occluded);
     stat_add(st, SMS_STAT_SOLUTIONS, 1);
     stat_add(st, SMS_STAT_CLAMPED, clamped ? 1 : 0);
     if (occluded) stat_add(st, SMS_STAT_FAILURE0 + WALK_OCCLUDED, 1);
@@ -52,7 +54,7 @@ inline vec3 estimate_unbiased(const SceneData* sc, const Receiver* rc, int caste
     for (int n = 1; n <= max_trials; ++n) {
         RS(Chain) tr;
         vec3 dt = trial_direction(sc, rc, caster, lp->p, false, rng);
-        if (sms_walk_from(sc, rc, dt, caster, lp->p, wc, true, rng, &tr, st, &seed_ok) == WALK_OK && same_solution(chain_direction(rc, &tr), tr.k, d, k, wc->uniqueness))
+        if (sms_walk_from(sc, rc, dt, caster, co.m, lp->p, wc, true, rng, &tr, st, &seed_ok) == WALK_OK && same_solution(chain_direction(rc, &tr), tr.k, d, k, wc->uniqueness))
             return c * (float)n;
     }
     stat_add(st, SMS_STAT_TRIAL_CAP, 1);

@@ -137,8 +137,8 @@ inline bool vertex_has_normalmap(const SceneData* sc, int material) {
 // One manifold walk: trace the seed chain from x0 along `dir` (its first hit must be `caster`),
 // then the two-stage walk where casters carry normal maps, else a single walk. `seed_ok` tells
 // whether Newton started at all (a seed ray that misses the caster is not a walk).
-inline int sms_walk_from(const SceneData* sc, const Receiver* rc, vec3 dir, int caster, vec3 xl, const WalkConfig* wc, bool use_twostage,
-                         Rng* rng, RS(Chain)* ch, int* st, bool* seed_ok) {
+inline int sms_walk_from(const SceneData* sc, const Receiver* rc, vec3 dir, int caster, vec3 offset0, vec3 xl, const WalkConfig* wc,
+                         bool use_twostage, Rng* rng, RS(Chain)* ch, int* st, bool* seed_ok) {
     RS(WalkParams) wp;
     wp.max_iterations = wc->max_iterations;
     wp.threshold = (rfloat)wc->threshold;
@@ -151,6 +151,7 @@ inline int sms_walk_from(const SceneData* sc, const Receiver* rc, vec3 dir, int 
         spec.offsets[i] = (rfloat3)(RL(0.0), RL(0.0), RL(1.0));
     }
     spec.shapes[0] = caster;
+    spec.offsets[0] = RS(r3_from3)(offset0);
     rfloat3 x0 = RS(r3_from3)(rc->x0), rxl = RS(r3_from3)(xl);
     bool twostage = use_twostage && wc->twostage && vertex_has_normalmap(sc, sc->surf.shapes[caster].material);
     if (twostage) {
@@ -176,9 +177,10 @@ inline int sms_walk_from(const SceneData* sc, const Receiver* rc, vec3 dir, int 
             stat_add(st, SMS_STAT_FAILURE0 + e, 1);
             return e;
         }
-        // Stage 2 starts where stage 1 ended, on the full-resolution map with the true normal.
+        // Stage 2 starts where stage 1 ended, on the full-resolution map with the true (offset)
+        // normal.
         spec.smoothing = 0.0f;
-        spec.offsets[0] = (rfloat3)(RL(0.0), RL(0.0), RL(1.0));
+        spec.offsets[0] = RS(r3_from3)(offset0);
         e = RS(trace_chain)(sc, x0, rc->ng0, rc->prim0, RS(rnormalize)(ch->v[0].p - x0), &spec, ch);
         if (e != WALK_OK) {
             stat_add(st, SMS_STAT_WALKS, 1);
@@ -197,16 +199,76 @@ inline int sms_walk_from(const SceneData* sc, const Receiver* rc, vec3 dir, int 
     return e;
 }
 
+// Glossy casters (notes 4.4): one microfacet normal per SMS call and caster, drawn from
+// D(m) cos(theta_m) in the caster's shading frame, is the target of every walk on that caster
+// (the offset manifold walk); the contribution is the full BSDF times the solid-angle-to-half-
+// vector Jacobian, divided by that density. Smooth casters walk on m = n with weight 1.
+typedef struct {
+    vec3 m;       // local offset normal
+    float pdf;    // D(m) cos(theta_m); 1 for smooth casters
+    bool rough;
+} CasterOffset;
+
+inline CasterOffset caster_offset(const SceneData* sc, int caster, Rng* rng) {
+    CasterOffset co;
+    co.m = v3(0.0f, 0.0f, 1.0f);
+    co.pdf = 1.0f;
+    co.rough = false;
+    float2 u = rng_next2(rng);
+#ifdef HAS_MICROFACET
+    Material mat = sc->materials[sc->surf.shapes[caster].material];
+    if (mat.kind == MAT_ROUGHCONDUCTOR || mat.kind == MAT_ROUGHDIELECTRIC) {
+        Microfacet d = mf_from_material(&mat);
+        float pdf;
+        co.m = mf_sample_all(d, u, &pdf);
+        co.pdf = pdf;
+        co.rough = pdf > 0.0f;
+    }
+#endif
+    return co;
+}
+
+#ifdef HAS_MICROFACET
+// The first vertex of a glossy chain: f cos(theta_o) times d(omega_o)/d(m), over the density of m.
+inline vec3 glossy_vertex_weight(const SceneData* sc, const RS(MVertex)* v, vec3 wi, vec3 wo, const CasterOffset* co) {
+    Frame f;
+    f.s = RS(r3_to_f3)(v->s);
+    f.t = RS(r3_to_f3)(v->t);
+    f.n = RS(r3_to_f3)(v->n);
+    Material mat = sc->materials[v->material];
+    vec3 li = frame_to_local(f, wi), lo = frame_to_local(f, wo);
+    vec3 fv = bsdf_eval(&mat, v3s(1.0f), li, lo);
+    vec3 h = frame_to_world(f, co->m);
+    float jac;
+    if (v->eta == RL(1.0)) {
+        jac = 4.0f * m_abs(v3_dot(wo, h));
+    } else {
+        float eta = (float)v->eta;
+        if (li.z < 0.0f) eta = 1.0f / eta;  // wi inside the medium (the reference's fix a2e12d98)
+        float a = v3_dot(wi, h) + eta * v3_dot(wo, h);
+        jac = a * a / (eta * eta * m_abs(v3_dot(wo, h)));
+    }
+    return fv * (jac / co->pdf);
+}
+#endif
+
 // Specular throughput of the chain, evaluated in the direction the camera path travels: per
 // vertex the conductor's Fresnel reflectance, or a dielectric's (1 - F) with the eta_ti^2
 // radiance scaling of the path tracer's BSDF (bsdf/dielectric.h), so SMS and PT agree.
-inline vec3 chain_throughput(const SceneData* sc, const RS(Chain)* ch, vec3 x0, vec3 xl) {
+inline vec3 chain_throughput(const SceneData* sc, const RS(Chain)* ch, vec3 x0, vec3 xl, const CasterOffset* co) {
     vec3 T = v3s(1.0f);
     for (int i = 0; i < ch->k; ++i) {
         const RS(MVertex)* v = &ch->v[i];
         vec3 p = RS(r3_to_f3)(v->p), n = RS(r3_to_f3)(v->n);
         vec3 xp = i == 0 ? x0 : RS(r3_to_f3)(ch->v[i - 1].p);
         vec3 wi = v3_normalize(xp - p);
+#ifdef HAS_MICROFACET
+        if (i == 0 && co->rough) {
+            vec3 xn = ch->k == 1 ? xl : RS(r3_to_f3)(ch->v[1].p);
+            T *= glossy_vertex_weight(sc, v, wi, v3_normalize(xn - p), co);
+            continue;
+        }
+#endif
         __global const Material* m = &sc->materials[v->material];
         float ci = v3_dot(wi, n);
         if (v->eta == RL(1.0)) {
@@ -227,8 +289,8 @@ inline vec3 chain_throughput(const SceneData* sc, const RS(Chain)* ch, vec3 x0, 
 
 // Contribution of a solved chain to the receiver, without the path throughput; 0 when the light
 // is occluded or faces away. *clamped is set when the geometry-term clamp applied.
-inline vec3 sms_contribution(const SceneData* sc, const Receiver* rc, const RS(Chain)* ch, const LightPoint* lp, const WalkConfig* wc, bool* clamped,
-                             bool* occluded) {
+inline vec3 sms_contribution(const SceneData* sc, const Receiver* rc, const RS(Chain)* ch, const LightPoint* lp, const CasterOffset* co,
+                             const WalkConfig* wc, bool* clamped, bool* occluded) {
     *clamped = false;
     *occluded = false;
     const RS(MVertex)* last = &ch->v[ch->k - 1];
@@ -259,7 +321,7 @@ inline vec3 sms_contribution(const SceneData* sc, const Receiver* rc, const RS(C
     vec3 d1 = v3_normalize(RS(r3_to_f3)(ch->v[0].p) - rc->x0);
     Material m0 = sc->materials[rc->material0];
     vec3 f0 = bsdf_eval(&m0, rc->base, rc->wi0_local, frame_to_local(rc->frame0, d1));
-    return f0 * chain_throughput(sc, ch, rc->x0, lp->p) * lp->radiance * (g * lp->weight);
+    return f0 * chain_throughput(sc, ch, rc->x0, lp->p, co) * lp->radiance * (g * lp->weight);
 }
 
 // Direction from x0 to the first vertex: what identifies a solution (with the chain length).
