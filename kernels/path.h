@@ -13,7 +13,9 @@
 #else
 #define PASS_CAUSTIC_ARG
 #endif
-#define PASS_ARGS __global float4* out_rgb, __global int* out_nonfinite, PASS_CAUSTIC_ARG int num_pixels, int pixel_begin, int sample_offset, int spp_pass, uint seed
+// center_first: sample index 0 goes through the pixel centre (the reuse method's phase 1 records
+// its shading point there).
+#define PASS_ARGS __global float4* out_rgb, __global int* out_nonfinite, PASS_CAUSTIC_ARG int num_pixels, int pixel_begin, int sample_offset, int spp_pass, uint seed, int center_first
 
 // Hard cap on path vertices when max_depth is -1: Russian roulette ends paths long before it.
 #define PATH_DEPTH_CAP 1024

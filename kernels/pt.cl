@@ -31,7 +31,7 @@ __kernel void pt_pass(SCENE_ARGS, PASS_ARGS PT_SMS_ARGS) {
         ctx.sample = sample_offset + s;
 #endif
         vec3 o, d;
-        camera_ray(sc.cam, px, py, rng_next4(&rng), false, &o, &d);
+        camera_ray(sc.cam, px, py, rng_next4(&rng), center_first && sample_offset + s == 0, &o, &d);
         PathResult r = trace_path(&sc, o, d, &rng, &ctx);
         // A non-finite sample is dropped and counted: the stats must show it, the image must not.
         if (v3_isfinite(r.L) && v3_isfinite(r.caustic)) {

@@ -8,28 +8,14 @@ inline vec3 estimate_biased(const SceneData* sc, const Receiver* rc, int caster,
                             Rng* rng, int* st) {
     CasterOffset co = caster_offset(sc, caster, rng);
     vec3 sum = v3s(0.0f);
-    vec3 dirs[SMS_MAX_SOLUTIONS];
-    int lens[SMS_MAX_SOLUTIONS];
-    int nsol = 0;
+    SolutionSet set;
+    set.n = 0;
     for (int m = 0; m < trials; ++m) {
         RS(Chain) ch;
         bool seed_ok;
         vec3 d0 = trial_direction(sc, rc, caster, lp->p, mnee, rng);
-        int e = sms_walk_from(sc, rc, d0, caster, co.m, lp->p, wc, true, rng, &ch, st, &seed_ok);
-        if (e != WALK_OK) continue;
-        vec3 d = chain_direction(rc, &ch);
-        bool seen = false;
-        for (int j = 0; j < nsol; ++j) seen = seen || same_solution(d, ch.k, dirs[j], lens[j], wc->uniqueness);
-        if (seen || nsol == SMS_MAX_SOLUTIONS) continue;
-        dirs[nsol] = d;
-        lens[nsol] = ch.k;
-        nsol += 1;
-        bool clamped, occluded;
-        vec3 c = sms_contribution(sc, rc, &ch, lp, &co, wc, &clamped, &occluded);
-        stat_add(st, SMS_STAT_SOLUTIONS, 1);
-        stat_add(st, SMS_STAT_CLAMPED, clamped ? 1 : 0);
-        if (occluded) stat_add(st, SMS_STAT_FAILURE0 + WALK_OCCLUDED, 1);
-        sum += c;
+        if (sms_walk_from(sc, rc, d0, caster, co.m, lp->p, wc, true, rng, &ch, st, &seed_ok) != WALK_OK) continue;
+        if (solution_set_add(&set, chain_direction(rc, &ch), ch.k, wc->uniqueness)) sum += solution_contribution(sc, rc, &ch, lp, &co, wc, st);
     }
     return sum;
 }
@@ -43,11 +29,7 @@ inline vec3 estimate_unbiased(const SceneData* sc, const Receiver* rc, int caste
     bool seed_ok;
     vec3 d0 = trial_direction(sc, rc, caster, lp->p, false, rng);
     if (sms_walk_from(sc, rc, d0, caster, co.m, lp->p, wc, true, rng, &ch, st, &seed_ok) != WALK_OK) return v3s(0.0f);
-    bool clamped, occluded;
-    vec3 c = sms_contribution(sc, rc, &ch, lp, &co, wc, &clamped, &occluded);
-    stat_add(st, SMS_STAT_SOLUTIONS, 1);
-    stat_add(st, SMS_STAT_CLAMPED, clamped ? 1 : 0);
-    if (occluded) stat_add(st, SMS_STAT_FAILURE0 + WALK_OCCLUDED, 1);
+    vec3 c = solution_contribution(sc, rc, &ch, lp, &co, wc, st);
     if (v3_is_black(c)) return c;
     vec3 d = chain_direction(rc, &ch);
     int k = ch.k;

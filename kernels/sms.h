@@ -59,8 +59,12 @@ typedef struct {
 #define SMS_STAT_SOLUTIONS 8
 #define SMS_STAT_CLAMPED 9
 #define SMS_STAT_TRIAL_CAP 10
-#define SMS_STAT_FAILURE0 11  // + WALK_* cause
-#define SMS_STATS_N 24
+#define SMS_STAT_FAILURE0 11  // + WALK_* cause (10 causes)
+#define SMS_STAT_REUSE_REQUESTS 21  // phase 2: requests seen
+#define SMS_STAT_REUSE_STARTS 22    // phase 2: distinct starts gathered (the trials)
+#define SMS_STAT_REUSE_EMPTY 23     // phase 2: requests whose range had no record (no walk)
+#define SMS_STAT_REUSE_DROPPED 24   // phase 1: records beyond a pixel's scratch capacity
+#define SMS_STATS_N 28
 
 // Distinct solutions one biased estimate can hold; beyond it new solutions are not summed
 // (counted as SMS_STAT_SOLUTIONS overflow by the host: solutions > capacity never happens

@@ -329,6 +329,28 @@ inline vec3 chain_direction(const Receiver* rc, const RS(Chain)* ch) { return v3
 
 inline bool same_solution(vec3 a, int ka, vec3 b, int kb, float threshold) { return ka == kb && m_abs(v3_dot(a, b) - 1.0f) < threshold; }
 
+// The distinct solutions of one estimate, identified by direction from x0 and chain length
+// (notes 5.1); full sets take no more (never below M = SMS_MAX_SOLUTIONS trials).
+typedef struct {
+    vec3 dir[SMS_MAX_SOLUTIONS];
+    int k[SMS_MAX_SOLUTIONS];
+    int n;
+} SolutionSet;
+
+inline bool solution_set_add(SolutionSet* set, vec3 d, int k, float threshold) {
+    for (int j = 0; j < set->n; ++j)
+        if (same_solution(d, k, set->dir[j], set->k[j], threshold)) return false;
+    if (set->n == SMS_MAX_SOLUTIONS) return false;
+    set->dir[set->n] = d;
+    set->k[set->n] = k;
+    set->n += 1;
+    return true;
+}
+
+// Adds a solution's contribution, with its bookkeeping.
+inline vec3 solution_contribution(const SceneData* sc, const Receiver* rc, const RS(Chain)* ch, const LightPoint* lp, const CasterOffset* co,
+                                  const WalkConfig* wc, int* st);
+
 // Start direction of a trial: toward a uniform area sample on the caster (SMS), or toward the
 // caster's bounding-box centre (conductors) / the light point (dielectrics) for MNEE (notes 4.2).
 inline vec3 trial_direction(const SceneData* sc, const Receiver* rc, int caster, vec3 xl, bool mnee, Rng* rng) {
@@ -344,4 +366,14 @@ inline vec3 trial_direction(const SceneData* sc, const Receiver* rc, int caster,
         target = sample_shape(sc, caster, u, ut).p;
     }
     return v3_normalize(target - rc->x0);
+}
+
+inline vec3 solution_contribution(const SceneData* sc, const Receiver* rc, const RS(Chain)* ch, const LightPoint* lp, const CasterOffset* co,
+                                  const WalkConfig* wc, int* st) {
+    bool clamped, occluded;
+    vec3 c = sms_contribution(sc, rc, ch, lp, co, wc, &clamped, &occluded);
+    stat_add(st, SMS_STAT_SOLUTIONS, 1);
+    stat_add(st, SMS_STAT_CLAMPED, clamped ? 1 : 0);
+    if (occluded) stat_add(st, SMS_STAT_FAILURE0 + WALK_OCCLUDED, 1);
+    return c;
 }

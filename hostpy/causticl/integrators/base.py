@@ -42,22 +42,22 @@ class PassIntegrator:
             plan.append(("pass.caustic", 16 * n))
         return plan
 
-    def pass_args(self, pixel_begin: int, count: int, sample_offset: int, spp: int, seed: int) -> list:
+    def pass_args(self, pixel_begin: int, count: int, sample_offset: int, spp: int, seed: int, center_first: bool = False) -> list:
         args = [self.out_rgb, self.out_nonfinite]
         if self.caustics:
             args.append(self.out_caustic)
-        return args + [np.int32(count), np.int32(pixel_begin), np.int32(sample_offset), np.int32(spp), np.uint32(seed)]
+        return args + [np.int32(count), np.int32(pixel_begin), np.int32(sample_offset), np.int32(spp), np.uint32(seed), np.int32(center_first)]
 
     def pt_extra_args(self) -> list:
         return []
 
-    def enqueue_pt(self, pixel_begin: int, count: int, sample_offset: int, spp: int, seed: int) -> None:
+    def enqueue_pt(self, pixel_begin: int, count: int, sample_offset: int, spp: int, seed: int, center_first: bool = False) -> None:
         self.pt_kernel(
             self.queue,
             (global_size(count),),
             (LOCAL_SIZE,),
             *self.devscene.args,
-            *self.pass_args(pixel_begin, count, sample_offset, spp, seed),
+            *self.pass_args(pixel_begin, count, sample_offset, spp, seed, center_first),
             *self.pt_extra_args(),
         )
 

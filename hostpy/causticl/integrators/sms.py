@@ -26,7 +26,7 @@ structs.register(
 
 # kernels/sms.h
 SMS_REQUESTS_PER_SAMPLE = 2
-SMS_STATS_N = 24
+SMS_STATS_N = 28
 STAT = {
     "walks": 0,
     "successes": 1,
@@ -39,6 +39,10 @@ STAT = {
     "solutions": 8,
     "clamped": 9,
     "trial_cap": 10,
+    "reuse_requests": 21,
+    "reuse_starts": 22,
+    "reuse_empty": 23,
+    "reuse_dropped": 24,
 }
 FAILURE0 = 11
 # kernels/manifold/walk_impl.h WALK_* codes, in order.
@@ -94,25 +98,32 @@ def chunk_pixels(num_pixels: int, spp: int) -> int:
 class SMSIntegrator(PassIntegrator):
     entries = ["pt.cl", "sms.cl"]
 
+    @classmethod
+    def request_slots(cls, scene) -> int:
+        """Path samples per pixel that one launch may write requests for."""
+        return SMS_MAX_SPP_PER_LAUNCH
+
     def __init__(self, ctx, queue, program, devscene, features, scene):
         super().__init__(ctx, queue, program, devscene, features, scene)
         mf = cl.mem_flags
-        self.chunk = chunk_pixels(self.num_pixels, SMS_MAX_SPP_PER_LAUNCH)
+        spp_slots = self.request_slots(scene)
+        self.chunk = chunk_pixels(self.num_pixels, spp_slots)
         rq = structs.DTYPES["SMSRequest"].itemsize
-        self.requests = cl.Buffer(ctx, mf.READ_WRITE, self.chunk * SMS_MAX_SPP_PER_LAUNCH * SMS_REQUESTS_PER_SAMPLE * rq)
+        self.requests = cl.Buffer(ctx, mf.READ_WRITE, self.chunk * spp_slots * SMS_REQUESTS_PER_SAMPLE * rq)
         self.config = cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=sms_config(scene))
         self.stats_buf = cl.Buffer(ctx, mf.WRITE_ONLY, self.chunk * SMS_STATS_N * 4)
         self.host_stats = np.zeros((self.chunk, SMS_STATS_N), np.int32)
         self.totals = np.zeros(SMS_STATS_N, np.int64)
-        self.sms_kernel = program.kernel("sms_pass")
+        self.sms_kernel = program.kernel("sms_pass") if "sms.cl" in self.entries else None
 
     @classmethod
     def pass_plan(cls, scene, features):
         n = scene.width * scene.height
-        chunk = chunk_pixels(n, SMS_MAX_SPP_PER_LAUNCH)
+        spp_slots = cls.request_slots(scene)
+        chunk = chunk_pixels(n, spp_slots)
         rq = structs.DTYPES["SMSRequest"].itemsize
         return super().pass_plan(scene, features) + [
-            ("sms.requests", chunk * SMS_MAX_SPP_PER_LAUNCH * SMS_REQUESTS_PER_SAMPLE * rq),
+            ("sms.requests", chunk * spp_slots * SMS_REQUESTS_PER_SAMPLE * rq),
             ("sms.config", structs.DTYPES["SMSConfig"].itemsize),
             ("sms.stats", chunk * SMS_STATS_N * 4),
         ]

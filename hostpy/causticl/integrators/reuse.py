@@ -1,0 +1,166 @@
+"""Method `reuse` (Xu, Wang and Wang): phase 1 records the specular paths biased SMS finds at a
+low sample rate; phase 2 starts the manifold walks of every pixel from the records of its reuse
+range (kernels/reuse.cl). Records of the previous frame can be merged in (temporal reuse).
+
+The record pool is packed on the host after phase 1 (each chunk's per-pixel scratch is read
+back and compacted), so its size is the number of records found, not a per-pixel worst case."""
+
+from __future__ import annotations
+
+import numpy as np
+import pyopencl as cl
+
+from ..errors import InputError
+from ..program import LOCAL_SIZE
+from .base import global_size
+from .sms import (
+    SMS_MAX_SPP_PER_LAUNCH,
+    SMS_REQUESTS_PER_SAMPLE,
+    SMS_STATS_N,
+    STAT,
+    SMSIntegrator,
+    manifold_stats,
+)
+
+REUSE_SCRATCH = 16  # kernels/reuse.cl
+RECORD_BYTES = 16
+# Phase 1 draws its samples from its own streams, so phase 2's samples stay independent of them.
+PHASE1_SEED_SALT = 0x6A09E667
+
+
+class ReuseIntegrator(SMSIntegrator):
+    entries = ["pt.cl", "reuse.cl"]
+
+    def __init__(self, ctx, queue, program, devscene, features, scene):
+        rp = scene.reuse
+        if rp.size < 1 or rp.size & (rp.size - 1):
+            raise InputError(f"reuse.size: {rp.size} is not a power of two (the reuse range is size x size pixels)")
+        if rp.phase1_spp < 1:
+            raise InputError(f"reuse.phase1_spp: {rp.phase1_spp} must be at least 1")
+        self.phase1_spp = int(rp.phase1_spp)
+        super().__init__(ctx, queue, program, devscene, features, scene)
+        mf = cl.mem_flags
+        n = self.num_pixels
+        self.scratch = cl.Buffer(ctx, mf.READ_WRITE, self.chunk * REUSE_SCRATCH * RECORD_BYTES)
+        self.scratch_counts = cl.Buffer(ctx, mf.READ_WRITE, self.chunk * 4)
+        self.host_scratch = np.zeros((self.chunk, REUSE_SCRATCH, 4), np.float32)
+        self.host_scratch_counts = np.zeros(self.chunk, np.int32)
+        self.pool = None
+        self.pool_capacity = 0
+        self.offsets = cl.Buffer(ctx, mf.READ_WRITE, 4 * n)
+        self.counts = cl.Buffer(ctx, mf.READ_WRITE, 4 * n)
+        self.host_offsets = np.zeros(n, np.int32)
+        self.host_counts = np.zeros(n, np.int32)
+        self.phase1_totals = np.zeros(SMS_STATS_N, np.int64)
+        self.stored = 0
+        self.record_kernel = program.kernel("reuse_record")
+        self.reuse_kernel = program.kernel("reuse_pass")
+        self.frame_ready = False
+
+    @classmethod
+    def request_slots(cls, scene) -> int:
+        return max(SMS_MAX_SPP_PER_LAUNCH, int(scene.reuse.phase1_spp))
+
+    @classmethod
+    def pass_plan(cls, scene, features):
+        from .sms import chunk_pixels
+
+        n = scene.width * scene.height
+        chunk = chunk_pixels(n, cls.request_slots(scene))
+        plan = super().pass_plan(scene, features)
+        return plan + [
+            ("reuse.scratch", chunk * REUSE_SCRATCH * RECORD_BYTES + 4 * chunk),
+            ("reuse.offsets", 4 * n),
+            ("reuse.counts", 4 * n),
+        ]
+
+    # ---- phase 1 ----
+    def _record_chunk(self, begin: int, count: int, seed: int) -> np.ndarray:
+        p1_seed = np.uint32(seed ^ PHASE1_SEED_SALT)
+        slots = self.phase1_spp * SMS_REQUESTS_PER_SAMPLE
+        self.enqueue_pt(begin, count, 0, self.phase1_spp, int(p1_seed), center_first=True)
+        prev = self.previous_pool_args()
+        args = [self.requests, np.int32(slots), self.config, np.float32(self.scene.reuse.dedup_threshold), *prev]
+        args += [np.int32(self.scene.reuse.max_age), self.scratch, self.scratch_counts, self.stats_buf, np.int32(count), np.int32(begin), p1_seed]
+        self.record_kernel(self.queue, (global_size(count),), (LOCAL_SIZE,), *self.devscene.args, *args)
+        cl.enqueue_copy(self.queue, self.host_scratch_counts[:count], self.scratch_counts)
+        cl.enqueue_copy(self.queue, self.host_scratch[:count], self.scratch)
+        cl.enqueue_copy(self.queue, self.host_stats[:count], self.stats_buf)
+        self.queue.finish()
+        self.phase1_totals += self.host_stats[:count].sum(axis=0, dtype=np.int64)
+        c = self.host_scratch_counts[:count]
+        self.host_counts[begin : begin + count] = c
+        mask = np.arange(REUSE_SCRATCH)[None, :] < c[:, None]
+        return self.host_scratch[:count][mask]
+
+    def previous_pool_args(self) -> list:
+        """Temporal reuse hook: the previous frame's pool, or placeholders (use_prev = 0)."""
+        return [self.counts, self.offsets, self.counts, np.int32(0)]
+
+    def record_phase(self, seed: int) -> None:
+        parts = []
+        for begin in range(0, self.num_pixels, self.chunk):
+            c = min(self.chunk, self.num_pixels - begin)
+            parts.append(self._record_chunk(begin, c, seed))
+        records = np.concatenate(parts) if parts else np.zeros((0, 4), np.float32)
+        self.host_offsets[:] = np.concatenate([[0], np.cumsum(self.host_counts)[:-1]]).astype(np.int32)
+        self.stored = len(records)
+        self.upload_pool(records)
+        self.frame_ready = True
+
+    def upload_pool(self, records: np.ndarray) -> None:
+        mf = cl.mem_flags
+        need = max(len(records), 1)
+        if self.pool is None or need > self.pool_capacity:
+            self.pool_capacity = need
+            self.pool = cl.Buffer(self.ctx, mf.READ_WRITE, self.pool_capacity * RECORD_BYTES)
+        if len(records):
+            cl.enqueue_copy(self.queue, self.pool, np.ascontiguousarray(records, np.float32))
+        cl.enqueue_copy(self.queue, self.offsets, self.host_offsets)
+        cl.enqueue_copy(self.queue, self.counts, self.host_counts)
+        self.queue.finish()
+
+    # ---- phase 2 ----
+    def enqueue_reuse(self, begin: int, count: int, spp: int, seed: int) -> None:
+        rp = self.scene.reuse
+        args = [self.requests, np.int32(spp * SMS_REQUESTS_PER_SAMPLE), self.config, self.pool, self.offsets, self.counts]
+        args += [np.int32(rp.size), np.float32(rp.dedup_threshold), self.out_rgb, self.out_nonfinite]
+        if self.caustics:
+            args.append(self.out_caustic)
+        args += [self.stats_buf, np.int32(count), np.int32(begin), np.uint32(seed)]
+        self.reuse_kernel(self.queue, (global_size(count),), (LOCAL_SIZE,), *self.devscene.args, *args)
+
+    def run_pass(self, film, pixel_begin, count, sample_offset, spp, seed):
+        if not self.frame_ready:
+            self.record_phase(seed)
+        done = 0
+        while done < spp:
+            n = min(SMS_MAX_SPP_PER_LAUNCH, spp - done)
+            for begin in range(pixel_begin, pixel_begin + count, self.chunk):
+                c = min(self.chunk, pixel_begin + count - begin)
+                self.enqueue_pt(begin, c, sample_offset + done, n, seed)
+                self.enqueue_reuse(begin, c, n, seed)
+                self.read_pass(film, begin, c)
+                self.read_stats(c)
+            done += n
+
+    def storage_bytes(self) -> int:
+        return self.pool_capacity * RECORD_BYTES + 8 * self.num_pixels
+
+    def method_stats(self) -> dict:
+        t = self.totals
+        requests = int(t[STAT["reuse_requests"]])
+        return {
+            "manifold": manifold_stats(self.totals),
+            "reuse": {
+                "phase1_spp": self.phase1_spp,
+                "size": int(self.scene.reuse.size),
+                "stored_paths": int(self.stored),
+                "storage_bytes": int(self.storage_bytes()),
+                "trials_mean": float(t[STAT["reuse_starts"]]) / requests if requests else 0.0,
+                "requests": requests,
+                "requests_without_records": int(t[STAT["reuse_empty"]]),
+                "records_dropped": int(self.phase1_totals[STAT["reuse_dropped"]]),
+                "phase1": manifold_stats(self.phase1_totals),
+            },
+        }
