@@ -4,7 +4,7 @@ per-block agreement within both renders' own variance, and equal image means."""
 import numpy as np
 import pytest
 
-from causticl.render import render
+from causticl.engine import render
 from causticl.scene import load_scene
 from conftest import REPO
 from mitsuba_oracle import agreement, render_mitsuba

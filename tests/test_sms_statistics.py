@@ -4,7 +4,7 @@ PT within both renders' variance where PT converges; biased SMS gains energy wit
 import numpy as np
 import pytest
 
-from causticl.render import render
+from causticl.engine import render
 from causticl.scene import load_scene
 from conftest import REPO
 from mitsuba_oracle import agreement, render_mitsuba

@@ -14,23 +14,23 @@ __version__ = "0.1.0"
 from .errors import CausticlError, DeviceError, InputError  # noqa: E402
 
 
+# The API entry points import the OpenCL stack lazily, so `import causticl` stays cheap.
+_LAZY = {
+    "load_scene": ("scene", "load_scene"),
+    "render": ("engine", "render"),
+    "RenderResult": ("engine", "RenderResult"),
+    "write_image": ("imageio", "write_image"),
+    "read_image": ("imageio", "read_image"),
+}
+
+
 def __getattr__(name):
-    # The API entry points import the OpenCL stack lazily, so `import causticl` stays cheap.
-    if name == "load_scene":
-        from .scene import load_scene
+    import importlib
 
-        return load_scene
-    if name in ("render", "RenderResult"):
-        from . import render as _render
-
-        return getattr(_render, name)
-    if name in ("write_image", "read_image"):
-        from . import imageio as _imageio
-
-        return getattr(_imageio, name)
+    if name in _LAZY:
+        module, attr = _LAZY[name]
+        return getattr(importlib.import_module(f".{module}", __name__), attr)
     if name == "manifold":
-        import importlib
-
         return importlib.import_module(".manifold", __name__)
     raise AttributeError(f"module 'causticl' has no attribute {name!r}")
 

@@ -4,13 +4,18 @@
 from __future__ import annotations
 
 import argparse
+import importlib
 import json
+import signal
 import sys
 from pathlib import Path
 
 from .errors import CausticlError, InputError
 
 EXIT_INTERRUPTED = 130
+# Modules that add subcommands of their own: each has register(subparsers), whose parsers set
+# `func` to a function(args) -> exit status.
+COMMAND_MODULES: list[str] = []
 
 
 def _parse_sets(items: list[str] | None) -> dict[str, str]:
@@ -86,7 +91,7 @@ def _load(args):
 
 
 def cmd_render(args) -> int:
-    from . import render as _render
+    from . import engine as _render
     from .imageio import write_image
 
     scene = _load(args)
@@ -98,6 +103,11 @@ def cmd_render(args) -> int:
     for w in scene.warnings:
         print(f"causticl: warning: {w}", file=sys.stderr)
     out = args.output or f"{scene.name}.exr"
+    from .checkpoint import checkpoint_path
+
+    ckpt = checkpoint_path(out)
+    if args.resume and not ckpt.exists():
+        raise InputError(f"--resume: no checkpoint {ckpt} (render with --checkpoint SECONDS first)")
     result = _render.render(
         scene,
         method=args.method,
@@ -110,6 +120,8 @@ def cmd_render(args) -> int:
         caustics_layer=args.caustics,
         walk_fp64=args.fp64,
         verbose=args.verbose,
+        checkpoint=(ckpt, args.checkpoint) if args.checkpoint else None,
+        resume=ckpt if args.resume else None,
     )
     meta = {k: result.stats[k] for k in ("method", "spp", "time_s", "seed", "version", "scene")}
     meta["device"] = result.stats["device"]["name"]
@@ -120,6 +132,8 @@ def cmd_render(args) -> int:
         write_image(stem.with_name(stem.stem + "_caustics" + stem.suffix), result.caustic, exposure=args.exposure)
     if args.stats:
         _write_json(args.stats, result.stats)
+    if args.checkpoint and not result.interrupted and ckpt.exists():
+        ckpt.unlink()  # the finished image supersedes it
     if not args.quiet:
         s = result.stats
         msg = f"{out}: {s['width']}x{s['height']}, {s['spp']} spp, {s['time_s']:.2f} s render, {s['build_s']:.2f} s build"
@@ -183,6 +197,8 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--caustics", action="store_true", help="also write the caustics-only layer")
     r.add_argument("--exposure", type=float, default=0.0, help="PNG exposure in stops")
     r.add_argument("--fp64", action="store_true", help="float64 manifold walk (devices with cl_khr_fp64)")
+    r.add_argument("--checkpoint", type=float, metavar="SECONDS", help="save the film every SECONDS (and on interruption) beside the output")
+    r.add_argument("--resume", action="store_true", help="continue from the output's checkpoint")
     r.set_defaults(func=cmd_render)
 
     c = sub.add_parser("cache", help="the kernel build cache")
@@ -194,12 +210,26 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--methods", default="pt,sms,reuse")
     w.add_argument("--device")
     w.set_defaults(func=cmd_warm)
+    for module in COMMAND_MODULES:
+        importlib.import_module(module).register(sub)
     return p
+
+
+def _interrupt_on_sigterm() -> None:
+    # A render stopped by its job manager finishes like Ctrl-C: partial image, stats, checkpoint.
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+
+    try:
+        signal.signal(signal.SIGTERM, handler)
+    except ValueError:  # not the main thread (embedded use)
+        pass
 
 
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
+    _interrupt_on_sigterm()
     try:
         return int(args.func(args) or 0)
     except CausticlError as exc:

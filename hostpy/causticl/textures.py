@@ -15,6 +15,13 @@ The slopes are the exact gradient of the heightfield (sums of sines, no finite d
 each axis is scaled so that the map's own slope standard deviation is the requested one. With
 different per-axis values the map is not exactly a gradient field any more, which a normal map
 need not be.
+
+slope_correlation rho correlates the two slopes (the Sphere's waves map has rho = -0.27, notes 9):
+the frequencies are drawn from N(0, C) with C = [[nu_x^2, rho nu_x nu_y], [rho nu_x nu_y, nu_y^2]],
+an anisotropic spectrum turned off the axes, so the slopes stay a gradient field and their
+correlation is rho in expectation. The height autocorrelation becomes exp(-2 pi^2 r^T C r): along
+each axis still exp(-r^2 / l^2), so l keeps its meaning; a slope's transverse autocorrelation
+becomes (1 - 2 rho^2 r^2 / l^2) exp(-r^2 / l^2). rho = 0 draws exactly the uncorrelated map.
 """
 
 from __future__ import annotations
@@ -32,6 +39,9 @@ DEFAULT_NUM_WAVES = 1024
 # Tileable maps round frequencies to the integer lattice of the torus; a draw landing on the
 # zero frequency (no slope) is drawn again, this many times at most before giving up.
 TILEABLE_REDRAWS = 64
+# |slope_correlation| must stay below this: at 1 the frequency covariance is singular (every
+# wave runs along one diagonal, the map degenerates to ridges).
+MAX_SLOPE_CORRELATION = 0.99
 
 
 def _pair(value, what: str) -> tuple[float, float]:
@@ -41,6 +51,14 @@ def _pair(value, what: str) -> tuple[float, float]:
     if a.size != 2 or not np.all(np.isfinite(a)):
         raise InputError(f"{what}: expected one or two finite numbers, got {value!r}")
     return float(a[0]), float(a[1])
+
+
+def _frequencies(z: np.ndarray, nu: np.ndarray, rho: float) -> np.ndarray:
+    """Standard normal draws (N, 2) -> frequencies ~ N(0, C) (module docstring), through the
+    Cholesky factor of C; rho = 0 gives exactly z * nu."""
+    fx = z[:, 0] * nu[0]
+    fy = (rho * z[:, 0] + np.sqrt(1.0 - rho * rho) * z[:, 1]) * nu[1]
+    return np.stack([fx, fy], axis=1)
 
 
 def _resolution(resolution) -> tuple[int, int]:
@@ -60,6 +78,7 @@ def gaussian_slopes(
     tileable: bool = False,
     seed: int = 0,
     num_waves: int = DEFAULT_NUM_WAVES,
+    slope_correlation: float = 0.0,
 ) -> np.ndarray:
     """(H, W, 2) float64 slopes of a Gaussian random heightfield (see the module docstring).
 
@@ -67,6 +86,8 @@ def gaussian_slopes(
     correlation_length: l in texels, one value or (l_x, l_y).
     resolution: (width, height) or one int for a square map.
     tileable: frequencies on the integer lattice of the map's torus, so the map wraps seamlessly.
+    slope_correlation: correlation between the x and y slopes, in (-MAX_SLOPE_CORRELATION,
+    MAX_SLOPE_CORRELATION) (module docstring).
     """
     sx_std, sy_std = _pair(slope_std, "slope_std")
     lx, ly = _pair(correlation_length, "correlation_length")
@@ -77,10 +98,13 @@ def gaussian_slopes(
         raise InputError(f"correlation_length must be positive, got {correlation_length!r}")
     if int(num_waves) < 1:
         raise InputError(f"num_waves must be at least 1, got {num_waves!r}")
+    rho = float(slope_correlation)
+    if not abs(rho) < MAX_SLOPE_CORRELATION:
+        raise InputError(f"slope_correlation must lie within +-{MAX_SLOPE_CORRELATION}, got {slope_correlation!r}")
     n = int(num_waves)
     rng = np.random.default_rng(seed)
     nu = np.array([1.0 / (np.sqrt(2.0) * np.pi * lx), 1.0 / (np.sqrt(2.0) * np.pi * ly)])
-    f = rng.normal(0.0, 1.0, (n, 2)) * nu
+    f = _frequencies(rng.normal(0.0, 1.0, (n, 2)), nu, rho)
     if tileable:
         res = np.array([w, h], np.float64)
         k = np.rint(f * res)
@@ -88,7 +112,7 @@ def gaussian_slopes(
             zero = np.all(k == 0.0, axis=1)
             if not zero.any():
                 break
-            k[zero] = np.rint(rng.normal(0.0, 1.0, (int(zero.sum()), 2)) * nu * res)
+            k[zero] = np.rint(_frequencies(rng.normal(0.0, 1.0, (int(zero.sum()), 2)), nu, rho) * res)
         else:
             raise InputError(
                 f"correlation_length {correlation_length!r} is too long for a tileable {w}x{h} map: "
@@ -118,10 +142,14 @@ def gaussian_normalmap(
     tileable: bool = False,
     seed: int = 0,
     num_waves: int = DEFAULT_NUM_WAVES,
+    slope_correlation: float = 0.0,
 ) -> np.ndarray:
     """(H, W, 3) float32 unit normals (z up) of gaussian_slopes(...) (same parameters)."""
     return slopes_to_normals(
-        gaussian_slopes(slope_std, correlation_length, resolution, tileable=tileable, seed=seed, num_waves=num_waves)
+        gaussian_slopes(
+            slope_std, correlation_length, resolution, tileable=tileable, seed=seed, num_waves=num_waves,
+            slope_correlation=slope_correlation,
+        )
     )
 
 
@@ -189,14 +217,15 @@ def read_normalmap_exr(path: str | os.PathLike) -> np.ndarray:
     return (n / np.where(length > 0.0, length, 1.0)).astype(np.float32)
 
 
-_RECIPE_KEYS = {"kind", "slope_std", "correlation_length", "resolution", "tileable", "seed", "num_waves", "blur"}
+_RECIPE_KEYS = {"kind", "slope_std", "correlation_length", "resolution", "tileable", "seed", "num_waves", "slope_correlation", "blur"}
 
 
 def normalmap_from_recipe(recipe: dict) -> np.ndarray:
     """Normals from a scene's procedural recipe (scene.model.NormalMap.procedural).
 
     Keys: kind ('gaussian', the only one), the parameters of gaussian_normalmap (slope_std,
-    correlation_length, resolution required; tileable, seed, num_waves optional) and blur (a
+    correlation_length, resolution required; tileable, seed, num_waves, slope_correlation
+    optional) and blur (a
     radius in texels, wrapping for tileable maps).
     """
     unknown = set(recipe) - _RECIPE_KEYS
@@ -216,5 +245,6 @@ def normalmap_from_recipe(recipe: dict) -> np.ndarray:
         tileable=tileable,
         seed=int(recipe.get("seed", 0)),
         num_waves=int(recipe.get("num_waves", DEFAULT_NUM_WAVES)),
+        slope_correlation=float(recipe.get("slope_correlation", 0.0)),
     )
     return blur_normalmap(normals, float(recipe.get("blur", 0.0)), wrap=tileable)

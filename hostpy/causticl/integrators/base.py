@@ -80,3 +80,10 @@ class PassIntegrator:
 
     def method_stats(self) -> dict:
         return {}
+
+    def state(self) -> dict:
+        """The method's counters, for checkpoints (the film holds the image)."""
+        return {}
+
+    def load_state(self, state: dict) -> None:
+        pass

@@ -105,6 +105,7 @@ class ReuseIntegrator(SMSIntegrator):
         records = np.concatenate(parts) if parts else np.zeros((0, 4), np.float32)
         self.host_offsets[:] = np.concatenate([[0], np.cumsum(self.host_counts)[:-1]]).astype(np.int32)
         self.stored = len(records)
+        self.host_records = records  # (stored, 4): what phase 2 reads, kept for inspection
         self.upload_pool(records)
         self.frame_ready = True
 

@@ -158,6 +158,12 @@ class SMSIntegrator(PassIntegrator):
     def method_stats(self) -> dict:
         return {"manifold": manifold_stats(self.totals)}
 
+    def state(self) -> dict:
+        return {"totals": self.totals.copy()}
+
+    def load_state(self, state: dict) -> None:
+        self.totals[:] = state["totals"]
+
 
 def integrator_for(method: str):
     if method in ("sms", "sms-unbiased", "mnee"):

@@ -21,6 +21,7 @@ from . import ior as ior_tables
 from . import model
 from . import transform as tf
 from .loader import _TYPE_WORDS, MAX_FILM_SIDE, LoadContext, _convert, _field_types, check_crop, check_film, gray_texture, role_flags
+from ..textures import MAX_SLOPE_CORRELATION
 from .meshes import load_mesh
 
 FORMAT_VERSION = 1
@@ -183,9 +184,52 @@ def _transform(t: _Table, key: str, *, uv: bool = False) -> np.ndarray | None:
     return m
 
 
+# A whole string value "$name" is replaced by the [params] value `name` (Mitsuba's `$name`).
+_PARAM_REF = re.compile(r"^\$([A-Za-z_][A-Za-z0-9_]*)$")
+_PARAM_TYPES = {bool: "bool", int: "int", float: "float", str: "str"}
+
+
+def _scene_params(ctx: LoadContext, declared, given: dict) -> dict:
+    """[params] defaults overridden by the caller's values (param.NAME=VALUE), each converted to
+    its default's type. A given name the file does not declare is an error, as for XML scenes."""
+    if declared is None:
+        declared = {}
+    if not isinstance(declared, dict):
+        raise InputError(f"{ctx.file}: params must be a table of name = default value")
+    values = {}
+    for name, default in declared.items():
+        typ = _PARAM_TYPES.get(type(default))
+        if typ is None or not re.match(r"^[A-Za-z_][A-Za-z0-9_]*$", name):
+            raise InputError(f"{ctx.file}: params.{name}: a parameter is a name (letters, digits, _) with a number, boolean or string default")
+        values[name] = default
+    for name, value in given.items():
+        if name not in values:
+            raise InputError(f"param.{name}: {ctx.file} has no parameter ${name} (its parameters: {', '.join(sorted(values)) or 'none'})")
+        values[name] = _convert(f"param.{name}", value, _PARAM_TYPES[type(values[name])], False)
+    return values
+
+
+def _substitute(ctx: LoadContext, value, params: dict, path: str):
+    """`value` with every string "$name" replaced by params[name], recursively."""
+    if isinstance(value, dict):
+        return {k: _substitute(ctx, v, params, f"{path}.{k}" if path else k) for k, v in value.items()}
+    if isinstance(value, list):
+        return [_substitute(ctx, v, params, f"{path}[{i}]") for i, v in enumerate(value)]
+    if isinstance(value, str):
+        m = _PARAM_REF.match(value)
+        if m:
+            if m.group(1) not in params:
+                raise InputError(
+                    f"{ctx.file}: {path}: uses the undefined parameter ${m.group(1)} (declare it in [params] or pass param.{m.group(1)}=VALUE)"
+                )
+            return params[m.group(1)]
+    return value
+
+
 class _TomlLoader:
-    def __init__(self, ctx: LoadContext):
+    def __init__(self, ctx: LoadContext, params: dict | None = None):
         self.ctx = ctx
+        self.params = dict(params or {})
         self.scene = model.Scene(name=ctx.file.stem)
         self.material_index: dict[str, int] = {}
 
@@ -198,7 +242,10 @@ class _TomlLoader:
             raise InputError(f"{self.ctx.file}: not UTF-8 text ({e.reason} at byte {e.start})") from None
         except OSError as e:
             raise InputError(f"{self.ctx.file}: cannot read scene file: {e.strerror or e}") from None
+        values = _scene_params(self.ctx, data.get("params"), self.params)
+        data = {k: (v if k == "params" else _substitute(self.ctx, v, values, k)) for k, v in data.items()}
         root = _Table(self.ctx, data, "")
+        root.raw("params")
         version = root.integer("version", FORMAT_VERSION)
         if version != FORMAT_VERSION:
             raise root.err("version", f"this causticl reads scene format version {FORMAT_VERSION}, not {version}")
@@ -370,6 +417,11 @@ class _TomlLoader:
                 recipe["tileable"] = t.boolean("tileable")
             if t.has("num_waves"):
                 recipe["num_waves"] = t.integer("num_waves", minimum=1)
+            if t.has("slope_correlation"):
+                rho = t.number("slope_correlation")
+                if not abs(rho) < MAX_SLOPE_CORRELATION:
+                    raise t.err("slope_correlation", f"{rho} must lie within +-{MAX_SLOPE_CORRELATION}")
+                recipe["slope_correlation"] = rho
             if t.has("blur"):
                 recipe["blur"] = t.number("blur", nonnegative=True)
             nm.procedural = recipe
@@ -550,8 +602,9 @@ class _TomlLoader:
         self.scene.animation.append(key)
 
 
-def parse_toml_scene(ctx: LoadContext) -> model.Scene:
-    return _TomlLoader(ctx).run()
+def parse_toml_scene(ctx: LoadContext, params: dict | None = None) -> model.Scene:
+    """Parses the TOML scene `ctx.file`; `params` ({name: value}) override its [params] defaults."""
+    return _TomlLoader(ctx, params).run()
 
 
 # ---------------------------------------------------------------------------------------------

@@ -1,4 +1,4 @@
-"""`causticl.render`: scene -> program + device buffers -> passes -> film -> result and stats."""
+"""`causticl.render` and what it stands on: scene -> program + device buffers -> passes -> film -> result and stats."""
 
 from __future__ import annotations
 
@@ -17,9 +17,12 @@ from .features import derive_features
 from .film import Film, relmse, rmse
 from .scene.model import Scene
 
-# A pass should take about this long: short enough that a time budget is met closely and the
-# progress bar moves, long enough that launch and read-back overheads stay negligible.
-TARGET_PASS_S = 0.25
+# Samples (pixels x spp) in a full-size pass: about a quarter second of path tracing on two CPU
+# cores, short enough that a time budget is met closely and the progress bar moves, long enough
+# that launch and read-back overheads stay negligible. Pass sizes depend only on this, the image size and
+# the samples already done, never on timing, so a render with a sample budget is partitioned
+# the same way every time: same seed, same image, bitwise, also when resumed or split.
+PASS_SAMPLES = 1 << 19
 DEFAULT_SPP = 16
 # Error-vs-time samples (design 6): one after the first pass, then each time the elapsed time
 # has doubled, and one at the end.
@@ -36,6 +39,12 @@ def integrator_class(method: str, features):
     from .integrators import sms
 
     return sms.integrator_for(method)
+
+
+def next_pass_spp(done: int, num_pixels: int) -> int:
+    """Samples per pixel of the next pass: doubling from 1 (a first image fast) up to the cap."""
+    cap = max(1, PASS_SAMPLES // max(num_pixels, 1))
+    return max(1, min(done, cap))
 
 
 @dataclass
@@ -72,34 +81,28 @@ def load_reference(reference, width: int, height: int) -> np.ndarray | None:
     return ref
 
 
-def render(
-    scene: Scene,
-    method: str | None = None,
-    spp: int | None = None,
-    time: float | None = None,
-    device=None,
-    seed: int | None = None,
-    reference=None,
-    progress: bool = True,
-    caustics_layer: bool = False,
-    walk_fp64: bool = False,
-    verbose: bool = False,
-    log=None,
-) -> RenderResult:
-    method = method or scene.render.method
-    seed = scene.render.seed if seed is None else seed
-    if spp is None and time is None:
-        spp = scene.render.spp or DEFAULT_SPP
-        time = scene.render.time
-    if spp is not None and not (1 <= spp <= MAX_SPP):
-        raise InputError(f"--spp: {spp} is outside 1..{MAX_SPP}")
-    if time is not None and not (time > 0 and math.isfinite(time)):
-        raise InputError(f"--time: {time} is not a positive number of seconds")
-    log = log or (lambda msg: print(msg, file=sys.stderr))
-    ref = load_reference(reference, scene.width, scene.height)
+@dataclass
+class Session:
+    """A scene made ready on one device for one method: program, buffers, integrator."""
 
+    scene: Scene
+    method: str
+    device: object
+    features: object
+    built: object
+    devscene: object
+    integrator: object
+    extra_plan: list
+
+    @property
+    def device_bytes(self) -> int:
+        return self.devscene.nbytes + sum(b for _, b in self.extra_plan)
+
+
+def open_session(scene: Scene, method: str, device=None, *, caustics_layer=False, walk_fp64=False, temporal=False, progress=False, verbose=False, log=None) -> Session:
+    log = log or (lambda msg: print(msg, file=sys.stderr))
     dev = select_devices(device)[0] if not hasattr(device, "cl_device") else device
-    features = derive_features(scene, method, caustics_layer=caustics_layer, walk_fp64=walk_fp64)
+    features = derive_features(scene, method, caustics_layer=caustics_layer, walk_fp64=walk_fp64, temporal=temporal)
     cls = integrator_class(method, features)
     ctx, queue = context_and_queue(dev)
     if progress:
@@ -114,15 +117,88 @@ def render(
         for name, nbytes in devscene.plan + extra_plan:
             log(f"  buffer {name:<24} {nbytes:>12} bytes")
     integ = cls(ctx, queue, built, devscene, features, scene)
-    film = Film(scene.width, scene.height, caustics_layer)
+    return Session(scene, method, dev, features, built, devscene, integ, extra_plan)
+
+
+def render(
+    scene: Scene,
+    method: str | None = None,
+    spp: int | None = None,
+    time: float | None = None,
+    device=None,
+    seed: int | None = None,
+    reference=None,
+    progress: bool = True,
+    caustics_layer: bool = False,
+    walk_fp64: bool = False,
+    verbose: bool = False,
+    log=None,
+    checkpoint: tuple | None = None,
+    resume=None,
+) -> RenderResult:
+    """Renders `scene` (design 5.2). checkpoint=(path, seconds) saves the film periodically and
+    on interruption; resume=path continues a checkpointed render."""
+    method = method or scene.render.method
+    seed = scene.render.seed if seed is None else seed
+    if spp is None and time is None:
+        spp = scene.render.spp or DEFAULT_SPP
+        time = scene.render.time
+    if spp is not None and not (1 <= spp <= MAX_SPP):
+        raise InputError(f"--spp: {spp} is outside 1..{MAX_SPP}")
+    if time is not None and not (time > 0 and math.isfinite(time)):
+        raise InputError(f"--time: {time} is not a positive number of seconds")
+    ref = load_reference(reference, scene.width, scene.height)
+    sess = open_session(scene, method, device, caustics_layer=caustics_layer, walk_fp64=walk_fp64, progress=progress, verbose=verbose, log=log)
+    return run_passes(sess, spp=spp, time=time, seed=seed, reference=ref, progress=progress, checkpoint=checkpoint, resume=resume)
+
+
+def identity(sess: "Session", seed: int) -> dict:
+    """What a checkpoint of this render must match to be resumed by it."""
+    s = sess.scene
+    return {"scene": s.name, "method": sess.method, "seed": int(seed), "width": s.width, "height": s.height, "features": sess.features.names}
+
+
+def run_passes(
+    sess: Session,
+    *,
+    spp=None,
+    time=None,
+    seed=0,
+    reference=None,
+    progress=False,
+    film: Film | None = None,
+    checkpoint: tuple | None = None,
+    resume=None,
+) -> RenderResult:
+    """Renders passes until the sample or time budget is spent (or Ctrl-C); the film is valid
+    after every pass. checkpoint: (path, seconds) to save the film every so often (and on
+    Ctrl-C); resume: a checkpoint path to continue from."""
+    scene, integ, dev, built, features = sess.scene, sess.integrator, sess.device, sess.built, sess.features
+    ref = reference
+    method = sess.method
+    film = film or Film(scene.width, scene.height, features.has("CAUSTICS_LAYER"))
     npix = scene.width * scene.height
+    elapsed_before = 0.0
+    if resume is not None:
+        from . import checkpoint as ckpt
+
+        film_state, integ_state, elapsed_before = ckpt.load(resume, identity(sess, seed))
+        film.load_state(film_state)
+        integ.load_state(integ_state)
+    last_save = _time.perf_counter()
+
+    def save_checkpoint(elapsed):
+        from . import checkpoint as ckpt
+
+        ckpt.save(checkpoint[0], film, integ.state(), identity(sess, seed), elapsed_before + elapsed)
 
     bar = _progress_bar(progress, spp, time)
     samples: list[dict] = []
     interrupted = False
     t0 = _time.perf_counter()
     next_sample_t = 0.0
-    spp_pass = 1
+    spp_start = film.spp
+    per_spp = 0.0
     try:
         while True:
             elapsed = _time.perf_counter() - t0
@@ -130,20 +206,21 @@ def render(
                 break
             if time is not None and elapsed >= time:
                 break
-            n = spp_pass
+            n = next_pass_spp(film.spp, npix)
             if spp is not None:
                 n = min(n, spp - film.spp)
+            elif time is not None and film.spp > spp_start:
+                # Under a time budget only: do not start a pass that cannot end in time.
+                n = max(1, min(n, int((time - elapsed) / max(per_spp, 1e-9))))
             tp = _time.perf_counter()
             integ.run_pass(film, 0, npix, film.spp, n, seed)
             film.spp += n
             dt = _time.perf_counter() - tp
             elapsed = _time.perf_counter() - t0
-            # Size the next pass from this one's throughput, and never past a time budget.
             per_spp = dt / n
-            want = TARGET_PASS_S / max(per_spp, 1e-9)
-            if time is not None:
-                want = min(want, max((time - elapsed) / max(per_spp, 1e-9), 1.0))
-            spp_pass = int(max(1, min(want, 2 * n + 1, MAX_SPP)))
+            if checkpoint is not None and _time.perf_counter() - last_save >= checkpoint[1]:
+                save_checkpoint(elapsed)
+                last_save = _time.perf_counter()
             if ref is not None and elapsed >= next_sample_t:
                 samples.append({"time_s": elapsed, "spp": film.spp, "rmse": rmse(film.image(), ref)})
                 next_sample_t = elapsed * PROGRESS_GROWTH
@@ -157,6 +234,8 @@ def render(
     except KeyboardInterrupt:
         interrupted = True
     render_s = _time.perf_counter() - t0
+    if checkpoint is not None and interrupted:
+        save_checkpoint(render_s)
     if bar is not None:
         bar.close()
     image = film.image()
@@ -172,9 +251,9 @@ def render(
         "build_s": built.build_s,
         "cache_hit": built.cache_hit,
         "features": features.names,
-        "device_bytes": devscene.nbytes + sum(b for _, b in extra_plan),
+        "device_bytes": sess.device_bytes,
         "nonfinite_samples": film.nonfinite,
-        "samples_per_second": film.spp * npix / render_s if render_s > 0 else 0.0,
+        "samples_per_second": (film.spp - spp_start) * npix / render_s if render_s > 0 else 0.0,
         "version": __version__,
         "interrupted": interrupted,
     }
