@@ -15,7 +15,7 @@ from .errors import CausticlError, InputError
 EXIT_INTERRUPTED = 130
 # Modules that add subcommands of their own: each has register(subparsers), whose parsers set
 # `func` to a function(args) -> exit status.
-COMMAND_MODULES: list[str] = []
+COMMAND_MODULES: list[str] = ["causticl.sequence"]
 
 
 def _parse_sets(items: list[str] | None) -> dict[str, str]:

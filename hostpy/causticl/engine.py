@@ -93,13 +93,27 @@ class Session:
     devscene: object
     integrator: object
     extra_plan: list
+    ctx: object = None
 
     @property
     def device_bytes(self) -> int:
-        return self.devscene.nbytes + sum(b for _, b in self.extra_plan)
+        return self.devscene.nbytes + sum(b for _, b in self.extra_plan) + self.integrator.dynamic_bytes()
 
 
-def open_session(scene: Scene, method: str, device=None, *, caustics_layer=False, walk_fp64=False, temporal=False, progress=False, verbose=False, log=None) -> Session:
+def open_session(
+    scene: Scene,
+    method: str,
+    device=None,
+    *,
+    caustics_layer=False,
+    walk_fp64=False,
+    temporal=False,
+    progress=False,
+    verbose=False,
+    log=None,
+    frame: int = 0,
+    normalmap_cache: dict | None = None,
+) -> Session:
     log = log or (lambda msg: print(msg, file=sys.stderr))
     dev = select_devices(device)[0] if not hasattr(device, "cl_device") else device
     features = derive_features(scene, method, caustics_layer=caustics_layer, walk_fp64=walk_fp64, temporal=temporal)
@@ -107,7 +121,7 @@ def open_session(scene: Scene, method: str, device=None, *, caustics_layer=False
     ctx, queue = context_and_queue(dev)
     if progress:
         log(f"compiling kernels for {dev.name}...")
-    host = scenegpu.host_scene(scene, features)
+    host = scenegpu.host_scene(scene, features, frame=frame, normalmap_cache=normalmap_cache)
     built = program.build(ctx, dev, cls.entries, features.defines, generated={"generated/scene_args.h": scenegpu.scene_args_header(features)})
     devscene = scenegpu.upload(host, features, ctx, dev)
     extra_plan = cls.pass_plan(scene, features)
@@ -117,7 +131,20 @@ def open_session(scene: Scene, method: str, device=None, *, caustics_layer=False
         for name, nbytes in devscene.plan + extra_plan:
             log(f"  buffer {name:<24} {nbytes:>12} bytes")
     integ = cls(ctx, queue, built, devscene, features, scene)
-    return Session(scene, method, dev, features, built, devscene, integ, extra_plan)
+    return Session(scene, method, dev, features, built, devscene, integ, extra_plan, ctx)
+
+
+def next_frame(sess: Session, scene: Scene, *, frame: int, normalmap_cache: dict | None = None) -> None:
+    """Moves a session on to the next frame of a sequence: same program, the frame's buffers."""
+    features = derive_features(
+        scene, sess.method, caustics_layer=sess.features.has("CAUSTICS_LAYER"), walk_fp64=sess.features.has("WALK_FP64"), temporal=sess.features.has("TEMPORAL")
+    )
+    if features.defines != sess.features.defines:
+        raise InputError(f"frame {frame}: the animation changes the scene's feature set ({' '.join(features.names)}), which a sequence cannot")
+    host = scenegpu.host_scene(scene, features, frame=frame, normalmap_cache=normalmap_cache)
+    sess.devscene = scenegpu.upload(host, features, sess.ctx, sess.device)
+    sess.scene = scene
+    sess.integrator.new_frame(scene, sess.devscene)
 
 
 def render(

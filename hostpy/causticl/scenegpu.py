@@ -245,7 +245,7 @@ def _camera_array(scene: Scene) -> np.ndarray:
     return r
 
 
-def host_scene(scene: Scene, features: FeatureSet) -> HostScene:
+def host_scene(scene: Scene, features: FeatureSet, frame: int = 0, normalmap_cache: dict | None = None) -> HostScene:
     """Every array the kernels need, laid out for them; nothing for absent features."""
     tri_pos, tri_idx, vpos, vn, vuv = [], [], [], [], []
     shapes = structs.zeros("ShapeInfo", len(scene.shapes))
@@ -334,7 +334,7 @@ def host_scene(scene: Scene, features: FeatureSet) -> HostScene:
     if features.has("HAS_NORMALMAP"):
         from . import normalmap
 
-        arrays["nm_infos"], arrays["nm_texels"], arrays["nm_moments"], nm_index = normalmap.scene_normalmaps(scene)
+        arrays["nm_infos"], arrays["nm_texels"], arrays["nm_moments"], nm_index = normalmap.scene_normalmaps(scene, frame=frame, cache=normalmap_cache)
     arrays["materials"] = _material_array(scene, tex_index, nm_index)
 
     lights = structs.zeros("Light", len(scene.emitters))

@@ -81,6 +81,14 @@ class PassIntegrator:
     def method_stats(self) -> dict:
         return {}
 
+    def new_frame(self, scene, devscene) -> None:
+        """The next frame of a sequence: same program and pass buffers, the frame's scene buffers."""
+        self.scene, self.devscene = scene, devscene
+
+    def dynamic_bytes(self) -> int:
+        """Device memory allocated during the render beyond the pass plan (the reuse pools)."""
+        return 0
+
     def state(self) -> dict:
         """The method's counters, for checkpoints (the film holds the image)."""
         return {}

@@ -26,6 +26,9 @@ REUSE_SCRATCH = 16  # kernels/reuse.cl
 RECORD_BYTES = 16
 # Phase 1 draws its samples from its own streams, so phase 2's samples stay independent of them.
 PHASE1_SEED_SALT = 0x6A09E667
+# A sequence's record pool holds this many times the first frame's records (plus one per pixel):
+# temporal merging adds the previous frame's records to each frame's own.
+TEMPORAL_POOL_HEADROOM = 3
 
 
 class ReuseIntegrator(SMSIntegrator):
@@ -53,8 +56,33 @@ class ReuseIntegrator(SMSIntegrator):
         self.host_counts = np.zeros(n, np.int32)
         self.phase1_totals = np.zeros(SMS_STATS_N, np.int64)
         self.stored = 0
+        self.records_truncated = 0
         self.record_kernel = program.kernel("reuse_record")
         self.reuse_kernel = program.kernel("reuse_pass")
+        self.frame_ready = False
+        # Temporal reuse: the previous frame's pool, offsets and counts (double-buffered with the
+        # current ones), and a pool capacity fixed at the first frame so that device memory does
+        # not grow over a sequence.
+        self.temporal = False
+        self.prev = None
+        self.frames_done = 0
+
+    def enable_temporal(self) -> None:
+        self.temporal = True
+
+    def new_frame(self, scene, devscene) -> None:
+        super().new_frame(scene, devscene)
+        self.phase1_totals[:] = 0
+        self.records_truncated = 0
+        if self.temporal and self.frame_ready:
+            cur = (self.pool, self.offsets, self.counts, self.host_offsets.copy(), self.host_counts.copy())
+            if self.prev is None:
+                mf = cl.mem_flags
+                n = self.num_pixels
+                self.prev = (cl.Buffer(self.ctx, mf.READ_WRITE, self.pool_capacity * RECORD_BYTES), cl.Buffer(self.ctx, mf.READ_WRITE, 4 * n), cl.Buffer(self.ctx, mf.READ_WRITE, 4 * n), None, None)
+            # Swap: this frame's pool becomes the previous one, the old previous buffers are reused.
+            self.pool, self.offsets, self.counts = self.prev[0], self.prev[1], self.prev[2]
+            self.prev = cur
         self.frame_ready = False
 
     @classmethod
@@ -94,7 +122,9 @@ class ReuseIntegrator(SMSIntegrator):
         return self.host_scratch[:count][mask]
 
     def previous_pool_args(self) -> list:
-        """Temporal reuse hook: the previous frame's pool, or placeholders (use_prev = 0)."""
+        """The previous frame's pool for temporal reuse, or placeholders with use_prev = 0."""
+        if self.temporal and self.prev is not None:
+            return [self.prev[0], self.prev[1], self.prev[2], np.int32(1)]
         return [self.counts, self.offsets, self.counts, np.int32(0)]
 
     def record_phase(self, seed: int) -> None:
@@ -112,9 +142,17 @@ class ReuseIntegrator(SMSIntegrator):
     def upload_pool(self, records: np.ndarray) -> None:
         mf = cl.mem_flags
         need = max(len(records), 1)
-        if self.pool is None or need > self.pool_capacity:
-            self.pool_capacity = need
+        if self.pool is None:
+            # A sequence keeps the first frame's capacity, with headroom for the records temporal
+            # merging adds; a still gets exactly what it found.
+            self.pool_capacity = need if not self.temporal else TEMPORAL_POOL_HEADROOM * need + self.num_pixels
             self.pool = cl.Buffer(self.ctx, mf.READ_WRITE, self.pool_capacity * RECORD_BYTES)
+        elif need > self.pool_capacity:
+            if self.temporal:
+                records = self._truncate(records)
+            else:
+                self.pool_capacity = need
+                self.pool = cl.Buffer(self.ctx, mf.READ_WRITE, self.pool_capacity * RECORD_BYTES)
         if len(records):
             cl.enqueue_copy(self.queue, self.pool, np.ascontiguousarray(records, np.float32))
         cl.enqueue_copy(self.queue, self.offsets, self.host_offsets)
@@ -145,8 +183,24 @@ class ReuseIntegrator(SMSIntegrator):
                 self.read_stats(c)
             done += n
 
+    def _truncate(self, records: np.ndarray) -> np.ndarray:
+        """Keeps the records that fit the fixed pool, pixel by pixel in order (counted)."""
+        cap = self.pool_capacity
+        keep = np.clip(cap - self.host_offsets, 0, self.host_counts)
+        self.records_truncated += int((self.host_counts - keep).sum())
+        mask = np.zeros(len(records), bool)
+        for s, k in zip(self.host_offsets[keep > 0], keep[keep > 0]):
+            mask[s : s + k] = True
+        self.host_counts[:] = keep
+        self.host_offsets[:] = np.concatenate([[0], np.cumsum(keep)[:-1]]).astype(np.int32)
+        return records[mask]
+
     def storage_bytes(self) -> int:
-        return self.pool_capacity * RECORD_BYTES + 8 * self.num_pixels
+        pools = 2 if self.prev is not None else 1
+        return pools * (self.pool_capacity * RECORD_BYTES + 8 * self.num_pixels)
+
+    def dynamic_bytes(self) -> int:
+        return self.pool_capacity * RECORD_BYTES * (2 if self.prev is not None else 1)
 
     def method_stats(self) -> dict:
         t = self.totals
@@ -161,7 +215,8 @@ class ReuseIntegrator(SMSIntegrator):
                 "trials_mean": float(t[STAT["reuse_starts"]]) / requests if requests else 0.0,
                 "requests": requests,
                 "requests_without_records": int(t[STAT["reuse_empty"]]),
-                "records_dropped": int(self.phase1_totals[STAT["reuse_dropped"]]),
+                "records_dropped": int(self.phase1_totals[STAT["reuse_dropped"]]) + self.records_truncated,
+                "temporal": self.temporal,
                 "phase1": manifold_stats(self.phase1_totals),
             },
         }

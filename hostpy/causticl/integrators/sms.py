@@ -158,6 +158,10 @@ class SMSIntegrator(PassIntegrator):
     def method_stats(self) -> dict:
         return {"manifold": manifold_stats(self.totals)}
 
+    def new_frame(self, scene, devscene) -> None:
+        super().new_frame(scene, devscene)
+        self.totals[:] = 0  # the stats are per frame
+
     def state(self) -> dict:
         return {"totals": self.totals.copy()}
 

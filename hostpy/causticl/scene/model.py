@@ -274,6 +274,7 @@ class Scene:
     animation: list[AnimationKey] = field(default_factory=list)
     name: str = "scene"
     path: Path | None = None
+    frame: int = 0  # the frame of a sequence this scene shows
     warnings: list[str] = field(default_factory=list)
     # Where the caustic tags came from, per category ('casters', 'receivers', 'emitters'):
     # 'file' (the scene gave at least one flag of that category) or 'inferred' (causticl.scene.infer).
