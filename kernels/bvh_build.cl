@@ -13,17 +13,25 @@
 #pragma OPENCL FP_CONTRACT OFF
 
 // Upper limit of bins per axis; a task with fewer primitives uses one bin per primitive.
+#ifndef BUILD_MAX_BINS
 #define BUILD_MAX_BINS 32
+#endif
 // Triangles are intersected four at a time (a float4 packet), so a leaf of 1..4 costs the same.
 #define BUILD_PACKET 4
 // Largest leaf the SAH may choose (two packets); the traversal encodes up to 8.
+#ifndef BUILD_MAX_LEAF
 #define BUILD_MAX_LEAF 8
+#endif
 // Cost of a binary split relative to one packet test: a binary node is about a third of one
 // 8-wide node visit, which costs about as much as one packet test.
+#ifndef BUILD_NODE_COST
 #define BUILD_NODE_COST 0.35f
+#endif
 // Past this depth splits are object medians, which halve the range and bound the total depth
 // (and so the traversal stack) even for inputs the SAH would peel one primitive at a time.
+#ifndef BUILD_MAX_SAH_DEPTH
 #define BUILD_MAX_SAH_DEPTH 40
+#endif
 
 // Decisions written to split.x; split.y is the left child's primitive count, split.z and split.w
 // the children's analytic primitive counts.

@@ -30,7 +30,10 @@ __kernel void manifold_solve(SCENE_ARGS, __global const float4* shading_points, 
         target = v3_from4(init[gid * init_k]);
     }
     vec3 dir = v3_normalize(target - rc.x0);
-    rc.x0 = api_origin(rc.x0, dir);
+    // The start direction stands in for x0's surface normal: the walk's rays leave x0 offset
+    // along it (as api_origin), while its constraints keep the exact x0. Moving x0 itself would
+    // solve for another shading point, off by 2^-20 of its coordinates (1e-2 at 1e4).
+    rc.ng0 = dir;
     WalkConfig wc;
     wc.max_iterations = max_iterations;
     wc.threshold = threshold;
@@ -67,6 +70,7 @@ __kernel void manifold_eval(SCENE_ARGS, __global const float4* shading_points, _
     RS(Chain) ch;
     ch.k = k;
     vec3 prev = v3_from4(shading_points[gid]);
+    rfloat3 prev_r = RS(r3_from3)(prev);  // in the walk's precision: the true origin of the next ray
     vec3 prev_ng = v3s(0.0f);
     int prev_prim = -1;
     int err = WALK_OK;
@@ -79,8 +83,9 @@ __kernel void manifold_eval(SCENE_ARGS, __global const float4* shading_points, _
             err = WALK_MISSED;
             break;
         }
-        RS(make_vertex)(&sc, &h, RS(r3_from3)(o), RS(r3_from3)(dir), 0.0f, (rfloat3)(RL(0.0), RL(0.0), RL(1.0)), &ch.v[i]);
-        prev = RS(r3_to_f3)(ch.v[i].p);
+        RS(make_vertex)(&sc, &h, RS(r3_from3)(o), prev_r, RS(r3_from3)(dir), 0.0f, (rfloat3)(RL(0.0), RL(0.0), RL(1.0)), &ch.v[i]);
+        prev_r = ch.v[i].p;
+        prev = RS(r3_to_f3)(prev_r);
         prev_ng = RS(r3_to_f3)(ch.v[i].gn);
         prev_prim = ch.v[i].prim;
     }

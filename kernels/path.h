@@ -13,9 +13,12 @@
 #else
 #define PASS_CAUSTIC_ARG
 #endif
-// center_first: sample index 0 goes through the pixel centre (the reuse method's phase 1 records
-// its shading point there).
-#define PASS_ARGS __global float4* out_rgb, __global int* out_nonfinite, PASS_CAUSTIC_ARG int num_pixels, int pixel_begin, int sample_offset, int spp_pass, uint seed, int center_first
+// tile: the pixel rectangle (x, y, w, h) of this launch, one work-item per pixel in row-major
+// order within it; outputs are indexed by work-item. center_first: sample index 0 goes through
+// the pixel centre (the reuse method's phase 1 records its shading point there).
+#define PASS_ARGS __global float4* out_rgb, __global int* out_nonfinite, PASS_CAUSTIC_ARG int4 tile, int sample_offset, int spp_pass, uint seed, int center_first
+
+inline int tile_pixel(int gid, int4 tile, int width) { return (tile.y + gid / tile.z) * width + tile.x + gid % tile.z; }
 
 // Hard cap on path vertices when max_depth is -1: Russian roulette ends paths long before it.
 #define PATH_DEPTH_CAP 1024
@@ -83,7 +86,9 @@ inline PathResult trace_path(const SceneData* sc, vec3 o, vec3 d, Rng* rng, Path
     float prev_pdf = 0.0f;
     vec3 prev_p = o;
     int skip = -1;
+#ifdef CAUSTICS_LAYER
     int caustic_state = CAUSTIC_NONE;
+#endif
     int max_depth = sc->consts->max_depth < 0 ? PATH_DEPTH_CAP : sc->consts->max_depth;
 #ifdef SMS
     int sms_depth = -1;     // depth of the receiver whose SMS request covers the chain that follows
@@ -116,18 +121,25 @@ inline PathResult trace_path(const SceneData* sc, vec3 o, vec3 d, Rng* rng, Path
             if (!(shp->flags & need) || idx >= MAX_CHAIN) sms_chain = false;
         }
 #endif
+#ifdef HAS_AREA_LIGHT
+        // Only area lights are hit: every other kind has no shape.
         if (shp->emitter >= 0 && v3_dot(sh.ng, d) < 0.0f && !covered) {
             float w = prev_delta ? 1.0f : mis_power(prev_pdf, area_light_pdf(sc, shp->emitter, prev_p, sh.p, sh.ng));
             vec3 c = beta * v3_from4(sc->lights[shp->emitter].radiance) * w;
             res.L += c;
+#ifdef CAUSTICS_LAYER
             if (caustic_state == CAUSTIC_CHAIN) res.caustic += c;
+#endif
         }
+#endif
         if (depth + 1 >= max_depth) break;
+#ifdef CAUSTICS_LAYER
         if (is_caster) {
             if (caustic_state != CAUSTIC_NONE) caustic_state = CAUSTIC_CHAIN;
         } else {
             caustic_state = CAUSTIC_AFTER_DIFFUSE;
         }
+#endif
         Material mat = sc->materials[shp->material];
         const Material* m = &mat;
         Frame f = shading_frame(sc, m, &sh);
@@ -147,7 +159,9 @@ inline PathResult trace_path(const SceneData* sc, vec3 o, vec3 d, Rng* rng, Path
                     float w = ls.delta ? 1.0f : mis_power(ls.pdf, bsdf_pdf(m, wi, wo));
                     vec3 c = beta * fv * ls.radiance * (w / ls.pdf);
                     res.L += c;
+#ifdef CAUSTICS_LAYER
                     if (caustic_state == CAUSTIC_CHAIN) res.caustic += c;
+#endif
                 }
             }
         } else {

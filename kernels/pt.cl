@@ -12,9 +12,9 @@
 
 __kernel void pt_pass(SCENE_ARGS, PASS_ARGS PT_SMS_ARGS) {
     int gid = get_global_id(0);
-    if (gid >= num_pixels) return;
+    if (gid >= tile.z * tile.w) return;
     SCENE_INIT(sc);
-    int pixel = pixel_begin + gid;
+    int pixel = tile_pixel(gid, tile, sc.cam->width);
     int px = pixel % sc.cam->width, py = pixel / sc.cam->width;
     vec3 sum = v3s(0.0f), caustic_sum = v3s(0.0f);
     int nonfinite = 0;

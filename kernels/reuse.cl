@@ -11,7 +11,7 @@
 // the range has none. The distinct solutions are summed (paper eq. 2).
 #include "sms_core.h"
 
-// Records a pixel may collect in phase 1 before compaction into the pool.
+// Records a pixel may collect in phase 1 (the host packs them into the frame's pool).
 #define REUSE_SCRATCH 16
 // Distinct starts one request gathers from its range in phase 2.
 #define REUSE_MAX_STARTS 64
@@ -52,10 +52,9 @@ inline Rng request_rng(__global const SMSRequest* rq, uint seed) {
 // prev_*: the previous frame's pool (temporal reuse), prev_offsets == 0 for none.
 __kernel void reuse_record(SCENE_ARGS, __global const SMSRequest* requests, int slots, __global const SMSConfig* cfg, float dedup_threshold,
                            __global const float4* prev_pool, __global const int* prev_offsets, __global const int* prev_counts, int use_prev,
-                           int max_age, __global float4* scratch, __global int* scratch_counts, __global int* sms_stats, int num_pixels, int pixel_begin,
-                           uint seed) {
+                           int max_age, __global float4* scratch, __global int* scratch_counts, __global int* sms_stats, int4 tile, uint seed) {
     int gid = get_global_id(0);
-    if (gid >= num_pixels) return;
+    if (gid >= tile.z * tile.w) return;
     SCENE_INIT(sc);
     WalkConfig wc = walk_config(&sc, cfg);
     int st[SMS_STATS_N];
@@ -96,7 +95,7 @@ __kernel void reuse_record(SCENE_ARGS, __global const SMSRequest* requests, int 
         }
     }
     if (use_prev) {
-        int pixel = pixel_begin + gid;
+        int pixel = tile_pixel(gid, tile, sc.cam->width);
         int off = prev_offsets[pixel];
         for (int j = 0; j < prev_counts[pixel]; ++j) {
             float4 rec = prev_pool[off + j];
@@ -115,31 +114,18 @@ __kernel void reuse_record(SCENE_ARGS, __global const SMSRequest* requests, int 
     for (int i = 0; i < SMS_STATS_N; ++i) sms_stats[gid * SMS_STATS_N + i] = st[i];
 }
 
-// Scatters the chunk's scratch records into the frame's pool at host-computed offsets.
-__kernel void reuse_compact(__global const float4* scratch, __global const int* scratch_counts, __global const int* offsets, __global float4* pool,
-                            __global int* counts, int pool_capacity, int num_pixels, int pixel_begin) {
-    int gid = get_global_id(0);
-    if (gid >= num_pixels) return;
-    int pixel = pixel_begin + gid;
-    int off = offsets[pixel];
-    int n = scratch_counts[gid];
-    n = off + n > pool_capacity ? (off < pool_capacity ? pool_capacity - off : 0) : n;
-    for (int j = 0; j < n; ++j) pool[off + j] = scratch[gid * REUSE_SCRATCH + j];
-    counts[pixel] = n;
-}
-
 // Phase 2. reuse_size: side of the reuse range in pixels (a power of two; 1 = own pixel only).
 __kernel void reuse_pass(SCENE_ARGS, __global const SMSRequest* requests, int slots, __global const SMSConfig* cfg, __global const float4* pool,
                          __global const int* offsets, __global const int* counts, int reuse_size, float dedup_threshold, __global float4* out_rgb,
-                         __global int* out_nonfinite, PASS_CAUSTIC_ARG __global int* sms_stats, int num_pixels, int pixel_begin, uint seed) {
+                         __global int* out_nonfinite, PASS_CAUSTIC_ARG __global int* sms_stats, int4 tile, uint seed) {
     int gid = get_global_id(0);
-    if (gid >= num_pixels) return;
+    if (gid >= tile.z * tile.w) return;
     SCENE_INIT(sc);
     WalkConfig wc = walk_config(&sc, cfg);
     int st[SMS_STATS_N];
     for (int i = 0; i < SMS_STATS_N; ++i) st[i] = 0;
     int w = sc.cam->width, h = sc.cam->height;
-    int pixel = pixel_begin + gid;
+    int pixel = tile_pixel(gid, tile, w);
     int px = pixel % w, py = pixel / w;
     int bx = px / reuse_size * reuse_size, by = py / reuse_size * reuse_size;
     int ex = min(bx + reuse_size, w), ey = min(by + reuse_size, h);

@@ -3,6 +3,8 @@
 // result to the pixel's pass sum. The pixel is still the only writer: no atomics.
 #include "sms_core.h"
 
+// The program carries the one estimator its method uses.
+#ifndef SMS_UNBIASED
 // Biased SMS (notes 5.1): M trials per caster, distinct solutions summed, no 1/M.
 inline vec3 estimate_biased(const SceneData* sc, const Receiver* rc, int caster, const LightPoint* lp, const WalkConfig* wc, int trials, bool mnee,
                             Rng* rng, int* st) {
@@ -19,7 +21,9 @@ inline vec3 estimate_biased(const SceneData* sc, const Receiver* rc, int caster,
     }
     return sum;
 }
+#endif
 
+#ifdef SMS_UNBIASED
 // Unbiased SMS (notes 5.2): one solution, weighted by the number of Bernoulli trials it takes to
 // find it again, an unbiased estimate of 1/p. A cap on the trials (counted) bounds the loop.
 inline vec3 estimate_unbiased(const SceneData* sc, const Receiver* rc, int caster, const LightPoint* lp, const WalkConfig* wc, int max_trials, Rng* rng,
@@ -42,11 +46,12 @@ inline vec3 estimate_unbiased(const SceneData* sc, const Receiver* rc, int caste
     stat_add(st, SMS_STAT_TRIAL_CAP, 1);
     return v3s(0.0f);
 }
+#endif
 
 __kernel void sms_pass(SCENE_ARGS, __global const SMSRequest* requests, int slots, __global const SMSConfig* cfg, __global float4* out_rgb,
-                       __global int* out_nonfinite, PASS_CAUSTIC_ARG __global int* sms_stats, int num_pixels, uint seed) {
+                       __global int* out_nonfinite, PASS_CAUSTIC_ARG __global int* sms_stats, int4 tile, uint seed) {
     int gid = get_global_id(0);
-    if (gid >= num_pixels) return;
+    if (gid >= tile.z * tile.w) return;
     SCENE_INIT(sc);
     WalkConfig wc = walk_config(&sc, cfg);
     int st[SMS_STATS_N];

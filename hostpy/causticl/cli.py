@@ -15,7 +15,7 @@ from .errors import CausticlError, InputError
 EXIT_INTERRUPTED = 130
 # Modules that add subcommands of their own: each has register(subparsers), whose parsers set
 # `func` to a function(args) -> exit status.
-COMMAND_MODULES: list[str] = ["causticl.sequence"]
+COMMAND_MODULES: list[str] = ["causticl.sequence", "causticl.compare", "causticl.bench_devices"]
 
 
 def _parse_sets(items: list[str] | None) -> dict[str, str]:
@@ -122,6 +122,7 @@ def cmd_render(args) -> int:
         verbose=args.verbose,
         checkpoint=(ckpt, args.checkpoint) if args.checkpoint else None,
         resume=ckpt if args.resume else None,
+        split_devices=args.split_devices,
     )
     meta = {k: result.stats[k] for k in ("method", "spp", "time_s", "seed", "version", "scene")}
     meta["device"] = result.stats["device"]["name"]
@@ -199,6 +200,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--fp64", action="store_true", help="float64 manifold walk (devices with cl_khr_fp64)")
     r.add_argument("--checkpoint", type=float, metavar="SECONDS", help="save the film every SECONDS (and on interruption) beside the output")
     r.add_argument("--resume", action="store_true", help="continue from the output's checkpoint")
+    r.add_argument("--split-devices", type=int, metavar="N", help="split each selected CPU device into N sub-devices that render together")
     r.set_defaults(func=cmd_render)
 
     c = sub.add_parser("cache", help="the kernel build cache")

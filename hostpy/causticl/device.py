@@ -147,8 +147,15 @@ def select_devices(spec: str | None = None, split_devices: int | None = None) ->
     return chosen
 
 
+_SUB_DEVICES: dict[tuple[int, int], list] = {}
+
+
 def split_cpu_device(device: Device, n: int) -> list[Device]:
-    """Fission of a CPU device into `n` sub-devices of equal compute units."""
+    """Fission of a CPU device into `n` sub-devices of equal compute units (made once per process:
+    each sub-device then keeps its context, programs and caches)."""
+    key = (device.cl_device.int_ptr, n)
+    if key in _SUB_DEVICES:
+        return [Device(s, device.platform_index, device.device_index, sub_index=i, parent=device) for i, s in enumerate(_SUB_DEVICES[key])]
     cu = device.cl_device.max_compute_units
     if n > cu:
         raise InputError(f"--split-devices {n}: device '{device.name}' has only {cu} compute units")
@@ -159,4 +166,5 @@ def split_cpu_device(device: Device, n: int) -> list[Device]:
         )
     except cl.Error as exc:
         raise DeviceError(f"device '{device.name}' cannot be split into {n} sub-devices ({exc})") from exc
+    _SUB_DEVICES[key] = subs
     return [Device(s, device.platform_index, device.device_index, sub_index=i, parent=device) for i, s in enumerate(subs)]

@@ -13,7 +13,7 @@ from . import __version__, program, scenegpu
 from .clcontext import context_and_queue
 from .device import select_devices
 from .errors import InputError
-from .features import derive_features
+from .features import FeatureSet, derive_features
 from .film import Film, relmse, rmse
 from .scene.model import Scene
 
@@ -100,6 +100,20 @@ class Session:
         return self.devscene.nbytes + sum(b for _, b in self.extra_plan) + self.integrator.dynamic_bytes()
 
 
+def build_program(scene: Scene, method: str, dev, ctx, *, caustics_layer=False, walk_fp64=False, temporal=False, extra_defines=None):
+    """The build step of a render alone: (features, integrator class, BuiltProgram) of (scene,
+    method) on `dev`, through the build cache; causticl.warm builds ahead of time with it.
+
+    extra_defines: switches forced on beside the derived ones. Only bench/specialization.py passes
+    it (to time an everything-enabled program against the specialised one); renders never do."""
+    features = derive_features(scene, method, caustics_layer=caustics_layer, walk_fp64=walk_fp64, temporal=temporal)
+    if extra_defines:
+        features = FeatureSet(features.method, {**features.defines, **extra_defines})
+    cls = integrator_class(method, features)
+    built = program.build(ctx, dev, cls.entries, features.defines, generated={"generated/scene_args.h": scenegpu.scene_args_header(features)})
+    return features, cls, built
+
+
 def open_session(
     scene: Scene,
     method: str,
@@ -113,16 +127,18 @@ def open_session(
     log=None,
     frame: int = 0,
     normalmap_cache: dict | None = None,
+    extra_defines: dict | None = None,
 ) -> Session:
+    """extra_defines: see build_program (bench/specialization.py only)."""
     log = log or (lambda msg: print(msg, file=sys.stderr))
     dev = select_devices(device)[0] if not hasattr(device, "cl_device") else device
-    features = derive_features(scene, method, caustics_layer=caustics_layer, walk_fp64=walk_fp64, temporal=temporal)
-    cls = integrator_class(method, features)
     ctx, queue = context_and_queue(dev)
     if progress:
         log(f"compiling kernels for {dev.name}...")
+    features, cls, built = build_program(
+        scene, method, dev, ctx, caustics_layer=caustics_layer, walk_fp64=walk_fp64, temporal=temporal, extra_defines=extra_defines
+    )
     host = scenegpu.host_scene(scene, features, frame=frame, normalmap_cache=normalmap_cache)
-    built = program.build(ctx, dev, cls.entries, features.defines, generated={"generated/scene_args.h": scenegpu.scene_args_header(features)})
     devscene = scenegpu.upload(host, features, ctx, dev)
     extra_plan = cls.pass_plan(scene, features)
     scenegpu.check_plan(devscene.plan, dev, extra_plan)
@@ -162,9 +178,12 @@ def render(
     log=None,
     checkpoint: tuple | None = None,
     resume=None,
+    split_devices: int | None = None,
 ) -> RenderResult:
     """Renders `scene` (design 5.2). checkpoint=(path, seconds) saves the film periodically and
-    on interruption; resume=path continues a checkpointed render."""
+    on interruption; resume=path continues a checkpointed render. `device` may name several
+    devices (or `all`), and split_devices=N splits each CPU device into N sub-devices: they
+    render the frame together (causticl.multidevice)."""
     method = method or scene.render.method
     seed = scene.render.seed if seed is None else seed
     if spp is None and time is None:
@@ -175,7 +194,14 @@ def render(
     if time is not None and not (time > 0 and math.isfinite(time)):
         raise InputError(f"--time: {time} is not a positive number of seconds")
     ref = load_reference(reference, scene.width, scene.height)
-    sess = open_session(scene, method, device, caustics_layer=caustics_layer, walk_fp64=walk_fp64, progress=progress, verbose=verbose, log=log)
+    devices = [device] if hasattr(device, "cl_device") else select_devices(device, split_devices)
+    kw = dict(caustics_layer=caustics_layer, walk_fp64=walk_fp64, progress=progress, verbose=verbose)
+    if len(devices) > 1:
+        from .multidevice import open_group
+
+        group = open_group(scene, method, devices, open_session, log=log, **kw)
+        return run_passes(group.sessions[0], spp=spp, time=time, seed=seed, reference=ref, progress=progress, checkpoint=checkpoint, resume=resume, group=group)
+    sess = open_session(scene, method, devices[0], log=log, **kw)
     return run_passes(sess, spp=spp, time=time, seed=seed, reference=ref, progress=progress, checkpoint=checkpoint, resume=resume)
 
 
@@ -196,15 +222,17 @@ def run_passes(
     film: Film | None = None,
     checkpoint: tuple | None = None,
     resume=None,
+    group=None,
 ) -> RenderResult:
     """Renders passes until the sample or time budget is spent (or Ctrl-C); the film is valid
-    after every pass. checkpoint: (path, seconds) to save the film every so often (and on
+    after every pass. With a device group, its devices share every pass. checkpoint: (path, seconds) to save the film every so often (and on
     Ctrl-C); resume: a checkpoint path to continue from."""
     scene, integ, dev, built, features = sess.scene, sess.integrator, sess.device, sess.built, sess.features
     ref = reference
     method = sess.method
     film = film or Film(scene.width, scene.height, features.has("CAUSTICS_LAYER"))
     npix = scene.width * scene.height
+    tiles = integ.tiles()
     elapsed_before = 0.0
     if resume is not None:
         from . import checkpoint as ckpt
@@ -240,7 +268,10 @@ def run_passes(
                 # Under a time budget only: do not start a pass that cannot end in time.
                 n = max(1, min(n, int((time - elapsed) / max(per_spp, 1e-9))))
             tp = _time.perf_counter()
-            integ.run_pass(film, 0, npix, film.spp, n, seed)
+            if group is not None:
+                group.run_pass(film, film.spp, n, seed)
+            else:
+                integ.run_pass(film, tiles, film.spp, n, seed)
             film.spp += n
             dt = _time.perf_counter() - tp
             elapsed = _time.perf_counter() - t0
@@ -278,13 +309,19 @@ def run_passes(
         "build_s": built.build_s,
         "cache_hit": built.cache_hit,
         "features": features.names,
-        "device_bytes": sess.device_bytes,
+        "device_bytes": sum(x.device_bytes for x in group.sessions) if group is not None else sess.device_bytes,
         "nonfinite_samples": film.nonfinite,
         "samples_per_second": (film.spp - spp_start) * npix / render_s if render_s > 0 else 0.0,
         "version": __version__,
         "interrupted": interrupted,
     }
-    stats.update(integ.method_stats())
+    if group is not None:
+        from .integrators.sms import merged_method_stats
+
+        stats.update(merged_method_stats([x.integrator for x in group.sessions]))
+        stats.update(group.stats())
+    else:
+        stats.update(integ.method_stats())
     if ref is not None:
         final = {"time_s": render_s, "spp": film.spp, "rmse": rmse(image, ref)}
         if not samples or samples[-1]["spp"] != film.spp:

@@ -20,20 +20,17 @@ class Film:
         self.nonfinite = 0
         self.spp = 0  # samples per pixel completed (every pixel gets the same number)
 
-    def add_pass(self, pixel_begin: int, rgb_count: np.ndarray, nonfinite: np.ndarray, caustic: np.ndarray | None = None) -> None:
-        sl = slice(pixel_begin, pixel_begin + len(rgb_count))
-        self.rgb[sl] += rgb_count[:, :3]
-        self.count[sl] += rgb_count[:, 3]
+    def _region(self, a: np.ndarray, tile) -> np.ndarray:
+        return a.reshape(self.height, self.width, *a.shape[1:])[tile.y : tile.y + tile.h, tile.x : tile.x + tile.w]
+
+    def add_pass(self, tile, rgb_count: np.ndarray, nonfinite: np.ndarray, caustic: np.ndarray | None = None) -> None:
+        """Adds one launch's per-pixel sums over `tile` (row-major within the tile)."""
+        shape = (tile.h, tile.w)
+        self._region(self.rgb, tile)[...] += rgb_count[:, :3].reshape(*shape, 3)
+        self._region(self.count, tile)[...] += rgb_count[:, 3].reshape(shape)
         self.nonfinite += int(nonfinite.sum())
         if self.caustic is not None and caustic is not None:
-            self.caustic[sl] += caustic[:, :3]
-
-    def add_values(self, pixel_begin: int, rgb: np.ndarray, caustic: np.ndarray | None = None) -> None:
-        """Adds contributions that are not samples of their own (SMS estimates of a pass)."""
-        sl = slice(pixel_begin, pixel_begin + len(rgb))
-        self.rgb[sl] += rgb[:, :3]
-        if self.caustic is not None and caustic is not None:
-            self.caustic[sl] += caustic[:, :3]
+            self._region(self.caustic, tile)[...] += caustic[:, :3].reshape(*shape, 3)
 
     def _normalise(self, a: np.ndarray) -> np.ndarray:
         w = np.maximum(self.count, 1.0)[:, None]

@@ -2,6 +2,8 @@
 
 from __future__ import annotations
 
+from dataclasses import dataclass
+
 import numpy as np
 import pyopencl as cl
 
@@ -11,6 +13,47 @@ from ..program import LOCAL_SIZE, BuiltProgram
 
 def global_size(n: int) -> int:
     return max(LOCAL_SIZE, (n + LOCAL_SIZE - 1) // LOCAL_SIZE * LOCAL_SIZE)
+
+
+@dataclass(frozen=True)
+class Tile:
+    """A pixel rectangle of the rendered window: the unit of work of one launch."""
+
+    x: int
+    y: int
+    w: int
+    h: int
+
+    @property
+    def count(self) -> int:
+        return self.w * self.h
+
+    def vec(self) -> np.ndarray:
+        return np.array([self.x, self.y, self.w, self.h], np.int32)
+
+    def pixels(self, width: int) -> np.ndarray:
+        ys, xs = np.mgrid[self.y : self.y + self.h, self.x : self.x + self.w]
+        return (ys * width + xs).reshape(-1)
+
+
+def band_tiles(width: int, height: int, max_pixels: int, align: int = 1) -> list[Tile]:
+    """Full-width bands of rows, each at most max_pixels (whole rows, a multiple of `align` rows,
+    so that aligned align x align reuse ranges never straddle two bands)."""
+    rows = max(align, (max_pixels // max(width, 1)) // align * align)
+    return [Tile(0, y, width, min(rows, height - y)) for y in range(0, height, rows)]
+
+
+def _morton2(x: int, y: int) -> int:
+    code = 0
+    for b in range(16):
+        code |= ((x >> b) & 1) << (2 * b) | ((y >> b) & 1) << (2 * b + 1)
+    return code
+
+
+def morton_tiles(width: int, height: int, size: int) -> list[Tile]:
+    """size x size tiles (clipped at the image's edges) in Morton order of their positions."""
+    tiles = [Tile(x, y, min(size, width - x), min(size, height - y)) for y in range(0, height, size) for x in range(0, width, size)]
+    return sorted(tiles, key=lambda t: _morton2(t.x // size, t.y // size))
 
 
 class PassIntegrator:
@@ -42,41 +85,54 @@ class PassIntegrator:
             plan.append(("pass.caustic", 16 * n))
         return plan
 
-    def pass_args(self, pixel_begin: int, count: int, sample_offset: int, spp: int, seed: int, center_first: bool = False) -> list:
+    # Pixels one launch may cover (the pass buffers' size); methods with per-sample buffers lower it.
+    def max_tile_pixels(self) -> int:
+        return self.num_pixels
+
+    def tiles(self) -> list[Tile]:
+        """The single-device tiling: bands as large as a launch allows."""
+        return band_tiles(self.scene.width, self.scene.height, self.max_tile_pixels(), self.tile_align())
+
+    def tile_align(self) -> int:
+        return 1
+
+    def pass_args(self, tile: Tile, sample_offset: int, spp: int, seed: int, center_first: bool = False) -> list:
         args = [self.out_rgb, self.out_nonfinite]
         if self.caustics:
             args.append(self.out_caustic)
-        return args + [np.int32(count), np.int32(pixel_begin), np.int32(sample_offset), np.int32(spp), np.uint32(seed), np.int32(center_first)]
+        return args + [tile.vec(), np.int32(sample_offset), np.int32(spp), np.uint32(seed), np.int32(center_first)]
 
     def pt_extra_args(self) -> list:
         return []
 
-    def enqueue_pt(self, pixel_begin: int, count: int, sample_offset: int, spp: int, seed: int, center_first: bool = False) -> None:
+    def enqueue_pt(self, tile: Tile, sample_offset: int, spp: int, seed: int, center_first: bool = False) -> None:
         self.pt_kernel(
             self.queue,
-            (global_size(count),),
+            (global_size(tile.count),),
             (LOCAL_SIZE,),
             *self.devscene.args,
-            *self.pass_args(pixel_begin, count, sample_offset, spp, seed, center_first),
+            *self.pass_args(tile, sample_offset, spp, seed, center_first),
             *self.pt_extra_args(),
         )
 
-    def read_pass(self, film: Film, pixel_begin: int, count: int) -> None:
+    def read_pass(self, film: Film, tile: Tile) -> None:
+        count = tile.count
         cl.enqueue_copy(self.queue, self.host_rgb[:count], self.out_rgb)
         cl.enqueue_copy(self.queue, self.host_nonfinite[:count], self.out_nonfinite)
         if self.caustics:
             cl.enqueue_copy(self.queue, self.host_caustic[:count], self.out_caustic)
         self.queue.finish()
         film.add_pass(
-            pixel_begin,
+            tile,
             self.host_rgb[:count],
             self.host_nonfinite[:count],
             self.host_caustic[:count] if self.caustics else None,
         )
 
-    def run_pass(self, film: Film, pixel_begin: int, count: int, sample_offset: int, spp: int, seed: int) -> None:
-        self.enqueue_pt(pixel_begin, count, sample_offset, spp, seed)
-        self.read_pass(film, pixel_begin, count)
+    def run_pass(self, film: Film, tiles: list[Tile], sample_offset: int, spp: int, seed: int) -> None:
+        for tile in tiles:
+            self.enqueue_pt(tile, sample_offset, spp, seed)
+            self.read_pass(film, tile)
 
     def method_stats(self) -> dict:
         return {}

@@ -102,14 +102,18 @@ class ReuseIntegrator(SMSIntegrator):
             ("reuse.counts", 4 * n),
         ]
 
+    def tile_align(self) -> int:
+        return int(self.scene.reuse.size)
+
     # ---- phase 1 ----
-    def _record_chunk(self, begin: int, count: int, seed: int) -> np.ndarray:
+    def _record_tile(self, tile, seed: int) -> tuple[np.ndarray, np.ndarray]:
+        count = tile.count
         p1_seed = np.uint32(seed ^ PHASE1_SEED_SALT)
         slots = self.phase1_spp * SMS_REQUESTS_PER_SAMPLE
-        self.enqueue_pt(begin, count, 0, self.phase1_spp, int(p1_seed), center_first=True)
+        self.enqueue_pt(tile, 0, self.phase1_spp, int(p1_seed), center_first=True)
         prev = self.previous_pool_args()
         args = [self.requests, np.int32(slots), self.config, np.float32(self.scene.reuse.dedup_threshold), *prev]
-        args += [np.int32(self.scene.reuse.max_age), self.scratch, self.scratch_counts, self.stats_buf, np.int32(count), np.int32(begin), p1_seed]
+        args += [np.int32(self.scene.reuse.max_age), self.scratch, self.scratch_counts, self.stats_buf, tile.vec(), p1_seed]
         self.record_kernel(self.queue, (global_size(count),), (LOCAL_SIZE,), *self.devscene.args, *args)
         cl.enqueue_copy(self.queue, self.host_scratch_counts[:count], self.scratch_counts)
         cl.enqueue_copy(self.queue, self.host_scratch[:count], self.scratch)
@@ -117,9 +121,10 @@ class ReuseIntegrator(SMSIntegrator):
         self.queue.finish()
         self.phase1_totals += self.host_stats[:count].sum(axis=0, dtype=np.int64)
         c = self.host_scratch_counts[:count]
-        self.host_counts[begin : begin + count] = c
+        pixels = tile.pixels(self.scene.width)
+        self.host_counts[pixels] = c
         mask = np.arange(REUSE_SCRATCH)[None, :] < c[:, None]
-        return self.host_scratch[:count][mask]
+        return self.host_scratch[:count][mask], np.repeat(pixels, c)
 
     def previous_pool_args(self) -> list:
         """The previous frame's pool for temporal reuse, or placeholders with use_prev = 0."""
@@ -127,12 +132,18 @@ class ReuseIntegrator(SMSIntegrator):
             return [self.prev[0], self.prev[1], self.prev[2], np.int32(1)]
         return [self.counts, self.offsets, self.counts, np.int32(0)]
 
-    def record_phase(self, seed: int) -> None:
-        parts = []
-        for begin in range(0, self.num_pixels, self.chunk):
-            c = min(self.chunk, self.num_pixels - begin)
-            parts.append(self._record_chunk(begin, c, seed))
-        records = np.concatenate(parts) if parts else np.zeros((0, 4), np.float32)
+    def record_phase(self, seed: int, tiles=None) -> None:
+        """Phase 1 over `tiles` (default: the whole frame); the pool is packed in pixel order."""
+        tiles = self.tiles() if tiles is None else tiles
+        self.host_counts[:] = 0
+        recs, pix = [], []
+        for tile in tiles:
+            r, p = self._record_tile(tile, seed)
+            recs.append(r)
+            pix.append(p)
+        records = np.concatenate(recs) if recs else np.zeros((0, 4), np.float32)
+        order = np.argsort(np.concatenate(pix) if pix else np.zeros(0, np.int64), kind="stable")
+        records = records[order]
         self.host_offsets[:] = np.concatenate([[0], np.cumsum(self.host_counts)[:-1]]).astype(np.int32)
         self.stored = len(records)
         self.host_records = records  # (stored, 4): what phase 2 reads, kept for inspection
@@ -160,28 +171,19 @@ class ReuseIntegrator(SMSIntegrator):
         self.queue.finish()
 
     # ---- phase 2 ----
-    def enqueue_reuse(self, begin: int, count: int, spp: int, seed: int) -> None:
+    def estimate(self, tile, spp: int, seed: int) -> None:
         rp = self.scene.reuse
         args = [self.requests, np.int32(spp * SMS_REQUESTS_PER_SAMPLE), self.config, self.pool, self.offsets, self.counts]
         args += [np.int32(rp.size), np.float32(rp.dedup_threshold), self.out_rgb, self.out_nonfinite]
         if self.caustics:
             args.append(self.out_caustic)
-        args += [self.stats_buf, np.int32(count), np.int32(begin), np.uint32(seed)]
-        self.reuse_kernel(self.queue, (global_size(count),), (LOCAL_SIZE,), *self.devscene.args, *args)
+        args += [self.stats_buf, tile.vec(), np.uint32(seed)]
+        self.reuse_kernel(self.queue, (global_size(tile.count),), (LOCAL_SIZE,), *self.devscene.args, *args)
 
-    def run_pass(self, film, pixel_begin, count, sample_offset, spp, seed):
+    def run_pass(self, film, tiles, sample_offset, spp, seed):
         if not self.frame_ready:
-            self.record_phase(seed)
-        done = 0
-        while done < spp:
-            n = min(SMS_MAX_SPP_PER_LAUNCH, spp - done)
-            for begin in range(pixel_begin, pixel_begin + count, self.chunk):
-                c = min(self.chunk, pixel_begin + count - begin)
-                self.enqueue_pt(begin, c, sample_offset + done, n, seed)
-                self.enqueue_reuse(begin, c, n, seed)
-                self.read_pass(film, begin, c)
-                self.read_stats(c)
-            done += n
+            self.record_phase(seed, tiles)
+        super().run_pass(film, tiles, sample_offset, spp, seed)
 
     def _truncate(self, records: np.ndarray) -> np.ndarray:
         """Keeps the records that fit the fixed pool, pixel by pixel in order (counted)."""
@@ -202,21 +204,22 @@ class ReuseIntegrator(SMSIntegrator):
     def dynamic_bytes(self) -> int:
         return self.pool_capacity * RECORD_BYTES * (2 if self.prev is not None else 1)
 
-    def method_stats(self) -> dict:
-        t = self.totals
+    def method_stats_from(self, totals: np.ndarray, integrators: list) -> dict:
+        t = totals
         requests = int(t[STAT["reuse_requests"]])
+        p1 = sum(i.phase1_totals for i in integrators)
         return {
-            "manifold": manifold_stats(self.totals),
+            "manifold": manifold_stats(t),
             "reuse": {
                 "phase1_spp": self.phase1_spp,
                 "size": int(self.scene.reuse.size),
-                "stored_paths": int(self.stored),
-                "storage_bytes": int(self.storage_bytes()),
+                "stored_paths": int(sum(i.stored for i in integrators)),
+                "storage_bytes": int(sum(i.storage_bytes() for i in integrators)),
                 "trials_mean": float(t[STAT["reuse_starts"]]) / requests if requests else 0.0,
                 "requests": requests,
                 "requests_without_records": int(t[STAT["reuse_empty"]]),
-                "records_dropped": int(self.phase1_totals[STAT["reuse_dropped"]]) + self.records_truncated,
+                "records_dropped": int(p1[STAT["reuse_dropped"]]) + sum(i.records_truncated for i in integrators),
                 "temporal": self.temporal,
-                "phase1": manifold_stats(self.phase1_totals),
+                "phase1": manifold_stats(p1),
             },
         }

@@ -128,12 +128,15 @@ class SMSIntegrator(PassIntegrator):
             ("sms.stats", chunk * SMS_STATS_N * 4),
         ]
 
-    def enqueue_sms(self, count: int, spp: int, seed: int) -> None:
+    def max_tile_pixels(self) -> int:
+        return self.chunk
+
+    def enqueue_sms(self, tile, spp: int, seed: int) -> None:
         args = [self.requests, np.int32(spp * SMS_REQUESTS_PER_SAMPLE), self.config, self.out_rgb, self.out_nonfinite]
         if self.caustics:
             args.append(self.out_caustic)
-        args += [self.stats_buf, np.int32(count), np.uint32(seed)]
-        self.sms_kernel(self.queue, (global_size(count),), (LOCAL_SIZE,), *self.devscene.args, *args)
+        args += [self.stats_buf, tile.vec(), np.uint32(seed)]
+        self.sms_kernel(self.queue, (global_size(tile.count),), (LOCAL_SIZE,), *self.devscene.args, *args)
 
     def pt_extra_args(self) -> list:
         return [self.requests]
@@ -143,20 +146,26 @@ class SMSIntegrator(PassIntegrator):
         self.queue.finish()
         self.totals += self.host_stats[:count].sum(axis=0, dtype=np.int64)
 
-    def run_pass(self, film, pixel_begin, count, sample_offset, spp, seed):
-        done = 0
-        while done < spp:
-            n = min(SMS_MAX_SPP_PER_LAUNCH, spp - done)
-            for begin in range(pixel_begin, pixel_begin + count, self.chunk):
-                c = min(self.chunk, pixel_begin + count - begin)
-                self.enqueue_pt(begin, c, sample_offset + done, n, seed)
-                self.enqueue_sms(c, n, seed)
-                self.read_pass(film, begin, c)
-                self.read_stats(c)
-            done += n
+    def estimate(self, tile, spp: int, seed: int) -> None:
+        """The method's estimator launch after the path launch of `tile`."""
+        self.enqueue_sms(tile, spp, seed)
+
+    def run_pass(self, film, tiles, sample_offset, spp, seed):
+        for tile in tiles:
+            done = 0
+            while done < spp:
+                n = min(SMS_MAX_SPP_PER_LAUNCH, spp - done)
+                self.enqueue_pt(tile, sample_offset + done, n, seed)
+                self.estimate(tile, n, seed)
+                self.read_pass(film, tile)
+                self.read_stats(tile.count)
+                done += n
 
     def method_stats(self) -> dict:
-        return {"manifold": manifold_stats(self.totals)}
+        return self.method_stats_from(self.totals, [self])
+
+    def method_stats_from(self, totals: np.ndarray, integrators: list) -> dict:
+        return {"manifold": manifold_stats(totals)}
 
     def new_frame(self, scene, devscene) -> None:
         super().new_frame(scene, devscene)
@@ -177,3 +186,16 @@ def integrator_for(method: str):
 
         return ReuseIntegrator
     raise ValueError(method)
+
+
+def merged_method_stats(integrators: list) -> dict:
+    """The method's stats of a frame rendered by several devices: their counters added."""
+    first = integrators[0]
+    if not hasattr(first, "totals"):
+        return first.method_stats()
+    saved = [(i, i.totals.copy()) for i in integrators]
+    total = sum(i.totals for i in integrators)
+    out = first.method_stats_from(total, integrators)
+    for i, t in saved:
+        i.totals[:] = t
+    return out

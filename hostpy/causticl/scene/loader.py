@@ -20,6 +20,31 @@ from . import model
 # Films above this many pixels per side are refused: 16384 x 16384 float4 accumulation is already
 # 4 GiB; anything larger is a typo (or a hostile file), not a render.
 MAX_FILM_SIDE = 16384
+# Image files (textures, normal maps) above this many pixels per side are refused before their
+# pixels are read: 16384^2 RGB float is 3 GiB already.
+MAX_IMAGE_SIDE = MAX_FILM_SIDE
+# Samples per pixel: far beyond any render; keeps sample indices (pixel x spp) within the kernels'
+# 32-bit counters.
+MAX_SPP = 1 << 24
+# The kernels take these as 32-bit integers; anything larger would wrap or fail to convert.
+INT32_MAX = 2**31 - 1
+UINT32_MAX = 2**32 - 1
+# Bounces per path. Russian roulette ends all but a vanishing fraction of paths long before this
+# (Mitsuba's unbounded -1 becomes 64 here); a larger bound only turns a typo into a hang.
+MAX_PATH_DEPTH = 1024
+# Manifold-walk trials per shading point (biased SMS's M, reuse's M): the paper uses 1..32; more
+# than this is hours per frame, not a setting.
+MAX_TRIALS = 1 << 16
+# Newton iterations of one walk: the reference uses 20 and converges within about 10.
+MAX_NEWTON_ITERATIONS = 1000
+# Phase-1 samples per pixel of method reuse (the paper: 1 or 2); each sizes the request buffers.
+MAX_PHASE1_SPP = 1024
+# Reuse range side in pixels (the paper: 2..8); every pixel gathers size^2 pixels' records.
+MAX_REUSE_SIZE = 64
+# Scene coordinates (vertices, centres, radii, light and camera positions) above this magnitude
+# are refused: the kernels work in float32, whose squared lengths overflow near 1.8e19, and
+# ray offsets scaled to such magnitudes leave no precision for the geometry anyway.
+MAX_COORDINATE = 1e15
 
 METHODS = ("pt", "sms", "sms-unbiased", "mnee", "reuse")
 FOV_AXES = ("x", "y", "smaller", "larger", "diagonal")
@@ -62,8 +87,10 @@ class LoadContext:
         full = Path(os.path.normpath(p if p.is_absolute() else self.base_dir / p))
         base = Path(os.path.normpath(self.base_dir.absolute()))
         if not self.allow_outside_paths:
+            # Compared with symbolic links resolved: a link inside the folder that points out of
+            # it leaves the folder as surely as '..' does.
             try:
-                Path(os.path.normpath(full.absolute())).relative_to(base)
+                Path(os.path.realpath(full)).relative_to(os.path.realpath(base))
             except ValueError:
                 raise self.error(
                     line, f"{what} '{name}' lies outside the scene's folder {base} (allow it with allow_outside_paths=True)"
@@ -76,11 +103,34 @@ class LoadContext:
             raise self.error(line, f"{what} '{name}' not found (looked for {full})")
         return full
 
+    def image_file(self, name: str, what: str, line: int | None) -> Path:
+        """An existing image file whose header is readable and whose size is within
+        MAX_IMAGE_SIDE (checked from the header, before any pixel is read)."""
+        full = self.existing_file(name, what, line)
+        self.check_image(full, name, what, line)
+        return full
+
+    def check_image(self, full: Path, name: str, what: str, line: int | None) -> None:
+        import OpenImageIO as oiio
+
+        inp = oiio.ImageInput.open(str(full))
+        if inp is None:
+            detail = " ".join(str(oiio.geterror()).split()) or "not an image"
+            raise self.error(line, f"{what} '{name}': cannot read image ({detail})")
+        try:
+            spec = inp.spec()
+            w, h = int(spec.width), int(spec.height)
+        finally:
+            inp.close()
+        if min(w, h) < 1 or max(w, h) > MAX_IMAGE_SIDE:
+            raise self.error(line, f"{what} '{name}': {w}x{h} pixels, beyond the limit of {MAX_IMAGE_SIDE} pixels per side")
+
     def texture_file(self, name: str, what: str, line: int | None) -> Path | None:
         """Resolved path of a colour texture, or None when it is missing and missing textures
         are replaced by gray (with a warning)."""
         full = self.resolve(name, what, line)
         if full.is_file():
+            self.check_image(full, name, what, line)
             return full
         if self.missing_textures == "gray":
             self.warnings.append(
@@ -118,23 +168,23 @@ def _is_pow2(n: int) -> bool:
 # key -> (predicate on the converted value, what is required); None values skip the check.
 _CHECKS = {
     "render.method": (lambda v: v in METHODS, f"one of {', '.join(METHODS)}"),
-    "render.spp": (lambda v: v >= 1, "a positive integer"),
+    "render.spp": (lambda v: 1 <= v <= MAX_SPP, f"between 1 and the limit of {MAX_SPP}"),
     "render.time": (lambda v: v > 0 and math.isfinite(v), "a positive number of seconds"),
-    "render.max_depth": (lambda v: v >= 1, "at least 1"),
-    "render.rr_depth": (lambda v: v >= 1, "at least 1"),
-    "render.seed": (lambda v: v >= 0, "non-negative"),
-    "sms.trials": (lambda v: v >= 1, "a positive integer"),
-    "sms.max_trials": (lambda v: v >= 1, "a positive integer"),
-    "sms.max_iterations": (lambda v: v >= 1, "a positive integer"),
+    "render.max_depth": (lambda v: 1 <= v <= MAX_PATH_DEPTH, f"between 1 and the limit of {MAX_PATH_DEPTH}"),
+    "render.rr_depth": (lambda v: 1 <= v <= MAX_PATH_DEPTH, f"between 1 and the limit of {MAX_PATH_DEPTH}"),
+    "render.seed": (lambda v: 0 <= v <= UINT32_MAX, f"between 0 and {UINT32_MAX}"),
+    "sms.trials": (lambda v: 1 <= v <= MAX_TRIALS, f"between 1 and the limit of {MAX_TRIALS}"),
+    "sms.max_trials": (lambda v: 1 <= v <= INT32_MAX, f"between 1 and {INT32_MAX}"),
+    "sms.max_iterations": (lambda v: 1 <= v <= MAX_NEWTON_ITERATIONS, f"between 1 and the limit of {MAX_NEWTON_ITERATIONS}"),
     "sms.solver_threshold": (lambda v: v > 0 and math.isfinite(v), "a positive number"),
     "sms.uniqueness_threshold": (lambda v: v > 0 and math.isfinite(v), "a positive number"),
     "sms.constraint": (lambda v: v in CONSTRAINTS, f"one of {', '.join(CONSTRAINTS)}"),
-    "sms.max_chain": (lambda v: v >= 1, "a positive integer"),
-    "reuse.phase1_spp": (lambda v: v >= 1, "a positive integer"),
-    "reuse.size": (_is_pow2, "a power of two"),
-    "reuse.trials": (lambda v: v >= 1, "a positive integer"),
+    "sms.max_chain": (lambda v: 1 <= v <= INT32_MAX, "a positive integer"),
+    "reuse.phase1_spp": (lambda v: 1 <= v <= MAX_PHASE1_SPP, f"between 1 and the limit of {MAX_PHASE1_SPP}"),
+    "reuse.size": (lambda v: _is_pow2(v) and v <= MAX_REUSE_SIZE, f"a power of two up to the limit of {MAX_REUSE_SIZE}"),
+    "reuse.trials": (lambda v: 1 <= v <= MAX_TRIALS, f"between 1 and the limit of {MAX_TRIALS}"),
     "reuse.dedup_threshold": (lambda v: v > 0 and math.isfinite(v), "a positive number"),
-    "reuse.max_age": (lambda v: v >= 0, "non-negative"),
+    "reuse.max_age": (lambda v: 0 <= v <= INT32_MAX, f"between 0 and {INT32_MAX}"),
     "camera.fov": (lambda v: 0 < v < 180, "between 0 and 180 degrees"),
     "camera.fov_axis": (lambda v: v in FOV_AXES, f"one of {', '.join(FOV_AXES)}"),
     "camera.near_clip": (lambda v: v > 0 and math.isfinite(v), "a positive number"),
@@ -273,6 +323,34 @@ def check_crop(ctx_where: str, cam: model.Camera) -> None:
         cam.crop_size = None
 
 
+def _check_magnitude(where: str, what: str, values) -> None:
+    a = np.abs(np.asarray(values, dtype=np.float64))
+    bad = ~(a <= MAX_COORDINATE)  # NaN counts as bad
+    if bad.any():
+        v = float(np.asarray(values, dtype=np.float64).reshape(-1)[np.flatnonzero(bad.reshape(-1))[0]])
+        raise InputError(f"{where}: {what} has the value {v:g}, beyond the limit of {MAX_COORDINATE:g} on coordinates and sizes")
+
+
+def check_magnitudes(scene: model.Scene, where: str) -> None:
+    """Refuses positions and sizes the float32 kernels cannot represent (MAX_COORDINATE)."""
+    _check_magnitude(where, "camera to_world", scene.camera.to_world)
+    for i, s in enumerate(scene.shapes):
+        label = f"shape {s.name or i}" + (f" ({s.source})" if s.source and s.source != where else "")
+        _check_magnitude(where, f"{label} to_world", s.to_world)
+        if s.kind == "sphere":
+            _check_magnitude(where, f"{label} center", s.center)
+            _check_magnitude(where, f"{label} radius", s.radius)
+        elif s.kind == "cylinder":
+            _check_magnitude(where, f"{label} p0", s.p0)
+            _check_magnitude(where, f"{label} p1", s.p1)
+            _check_magnitude(where, f"{label} radius", s.radius)
+        elif s.kind == "mesh" and s.vertices is not None:
+            _check_magnitude(where, f"{label} vertices", s.vertices)
+    for i, e in enumerate(scene.emitters):
+        if e.kind == "point":
+            _check_magnitude(where, f"emitter {e.name or i} position", e.position)
+
+
 def validate_scene(scene: model.Scene, where: str) -> None:
     if not scene.emitters:
         raise InputError(f"{where}: the scene has no light (give a shape an area emitter, or add a point, directional or constant emitter)")
@@ -286,7 +364,11 @@ def validate_scene(scene: model.Scene, where: str) -> None:
     for i, s in enumerate(scene.shapes):
         if not 0 <= s.material < len(scene.materials):
             raise InputError(f"{where}: shape {s.name or i} refers to material {s.material}, which does not exist")
-    check_params(scene)
+    check_magnitudes(scene, where)
+    try:
+        check_params(scene)
+    except InputError as e:
+        raise InputError(f"{where}: {e}") from None
 
 
 # ---------------------------------------------------------------------------------------------
@@ -369,9 +451,7 @@ def load_scene(
     else:
         from .toml_format import parse_toml_scene
 
-        if params:
-            raise InputError(f"param.{next(iter(params))}: {path} is a TOML scene, which has no parameters")
-        scene = parse_toml_scene(ctx)
+        scene = parse_toml_scene(ctx, params)
     scene.path = path
     scene.warnings = ctx.warnings + scene.warnings
     validate_scene(scene, str(path))

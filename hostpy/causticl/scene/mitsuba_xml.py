@@ -943,7 +943,7 @@ class _XmlLoader:
                 raise self.ctx.error(tp.line_of("wrap_mode"), "normal maps support wrap_mode repeat only")
             tp.ignore("raw", "format")
             tp.finish()
-        path = self.ctx.existing_file(fname, "normal map", line)
+        path = self.ctx.image_file(fname, "normal map", line)
         tiles = p.float("tiles", 1.0)
         if not tiles > 0:
             raise self.ctx.error(p.line_of("tiles"), f"{p.where('tiles')}: {tiles} must be positive")

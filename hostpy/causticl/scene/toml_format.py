@@ -391,7 +391,7 @@ class _TomlLoader:
         if t.has("filename") == t.has("kind"):
             raise t.err(None, "a normal map needs either filename (a file) or kind (a procedural recipe)")
         if t.has("filename"):
-            nm.filename = str(self.ctx.existing_file(t.string("filename"), f"{t.path}.filename: normal map", None))
+            nm.filename = str(self.ctx.image_file(t.string("filename"), f"{t.path}.filename: normal map", None))
         else:
             recipe = {"kind": t.string("kind", choices=PROCEDURAL_NORMALMAP_KINDS)}
             for key in ("slope_std", "correlation_length"):
