@@ -94,6 +94,8 @@ __kernel void reuse_record(SCENE_ARGS, __global const SMSRequest* requests, int 
             }
         }
     }
+#ifdef TEMPORAL
+    // Only a temporal sequence's program merges the previous frame's records.
     if (use_prev) {
         int pixel = tile_pixel(gid, tile, sc.cam->width);
         int off = prev_offsets[pixel];
@@ -108,6 +110,7 @@ __kernel void reuse_record(SCENE_ARGS, __global const SMSRequest* requests, int 
             if (!record_list_add(list, &nrec, REUSE_SCRATCH, rec, anchor, dedup_threshold)) dropped += 1;
         }
     }
+#endif
     for (int j = 0; j < nrec; ++j) scratch[gid * REUSE_SCRATCH + j] = list[j];
     scratch_counts[gid] = nrec;
     st[SMS_STAT_REUSE_DROPPED] += dropped;
@@ -122,6 +125,8 @@ __kernel void reuse_pass(SCENE_ARGS, __global const SMSRequest* requests, int sl
     if (gid >= tile.z * tile.w) return;
     SCENE_INIT(sc);
     WalkConfig wc = walk_config(&sc, cfg);
+    // A walk that starts at a recorded vertex converges in a few steps or not at all.
+    wc.max_iterations = cfg->reuse_max_iterations;
     int st[SMS_STATS_N];
     for (int i = 0; i < SMS_STATS_N; ++i) st[i] = 0;
     int w = sc.cam->width, h = sc.cam->height;

@@ -39,7 +39,7 @@ typedef struct {
     int twostage;
     int clamp_geometry;
     int max_depth;       // the integrator's max_depth (-1: none); chains must fit in it
-    int pad2;
+    int reuse_max_iterations;  // budget of a walk started from a reuse record
 } SMSConfig;
 
 // Receiver vertices per path sample that get an SMS estimate: the first sees the caustics that

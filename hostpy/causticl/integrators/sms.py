@@ -20,7 +20,7 @@ structs.register(
 structs.register(
     "SMSConfig",
     [("float", n) for n in ("solver_threshold", "uniqueness_threshold", "pad0", "pad1")]
-    + [("int", n) for n in ("trials", "max_trials", "max_iterations", "halfvector", "twostage", "clamp_geometry", "max_depth", "pad2")],
+    + [("int", n) for n in ("trials", "max_trials", "max_iterations", "halfvector", "twostage", "clamp_geometry", "max_depth", "reuse_max_iterations")],
     "sms.h",
 )
 
@@ -65,6 +65,7 @@ def sms_config(scene) -> np.ndarray:
     c["twostage"] = 0 if p.twostage is False else 1
     c["clamp_geometry"] = 1 if p.clamp_geometry else 0
     c["max_depth"] = scene.render.max_depth
+    c["reuse_max_iterations"] = scene.reuse.max_iterations if scene.reuse.max_iterations else p.max_iterations
     return c
 
 

@@ -185,6 +185,7 @@ _CHECKS = {
     "reuse.trials": (lambda v: 1 <= v <= MAX_TRIALS, f"between 1 and the limit of {MAX_TRIALS}"),
     "reuse.dedup_threshold": (lambda v: v > 0 and math.isfinite(v), "a positive number"),
     "reuse.max_age": (lambda v: 0 <= v <= INT32_MAX, f"between 0 and {INT32_MAX}"),
+    "reuse.max_iterations": (lambda v: 1 <= v <= MAX_NEWTON_ITERATIONS, f"between 1 and the limit of {MAX_NEWTON_ITERATIONS}"),
     "camera.fov": (lambda v: 0 < v < 180, "between 0 and 180 degrees"),
     "camera.fov_axis": (lambda v: v in FOV_AXES, f"one of {', '.join(FOV_AXES)}"),
     "camera.near_clip": (lambda v: v > 0 and math.isfinite(v), "a positive number"),

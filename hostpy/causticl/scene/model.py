@@ -231,6 +231,10 @@ class ReuseParams:
     dedup_threshold: float = 1e-5
     temporal: bool = True
     max_age: int = 4
+    # Budget of a phase-2 walk. It starts at a recorded solution of a neighbour and converges in a
+    # few steps or not at all: at 10 the plane and ring scenes keep over 99% of the solutions a
+    # budget of 20 finds, for a third fewer iterations. None = sms.max_iterations.
+    max_iterations: int | None = 10
 
 
 @dataclass

@@ -1,0 +1,53 @@
+"""Shared pieces of the benchmarks: bench resolutions, references, timing helpers."""
+
+from __future__ import annotations
+
+import json
+import sys
+from pathlib import Path
+
+import numpy as np
+
+REPO = Path(__file__).resolve().parent.parent
+REFERENCES = REPO / "references"
+# Design 6: the paper's aspect ratios at a quarter of its size, on a 2-core machine.
+BENCH_SIZE = {"ring": (360, 270), "ring-normalmapped": (360, 270), "plane": (480, 270), "sphere": (480, 270), "slab": (480, 270), "plane-rough": (480, 270)}
+# The paper's Table 1 (mean Newton iterations per walk): SMS first stage, second stage; ours.
+PAPER_TABLE1 = {
+    "ring-normalmapped": (16.7, 8.7, 2.5),
+    "plane": (10.5, 13.5, 1.9),
+    "sphere": (11.2, 6.5, 2.9),
+    "slab": (None, 18.4, 4.1),
+}
+
+
+def reference(name: str, size: tuple[int, int]) -> np.ndarray:
+    """The reference EXR of a scene at `size`, made by bench/make_references.py."""
+    from causticl.imageio import read_image
+
+    path = REFERENCES / f"{name}.exr"
+    if not path.exists():
+        sys.exit(f"no reference {path}: run `python bench/make_references.py --scenes {name}` first")
+    img = read_image(path)
+    if img.shape[:2] != (size[1], size[0]):
+        sys.exit(f"reference {path} is {img.shape[1]}x{img.shape[0]}, the bench renders {size[0]}x{size[1]}: remake it")
+    return img
+
+
+def print_table(rows: list[dict], columns: list[str]) -> None:
+    widths = {c: max(len(c), *(len(_fmt(r.get(c))) for r in rows)) for c in columns}
+    print("  ".join(c.ljust(widths[c]) for c in columns))
+    for r in rows:
+        print("  ".join(_fmt(r.get(c)).ljust(widths[c]) for c in columns))
+
+
+def _fmt(v) -> str:
+    if v is None:
+        return "-"
+    if isinstance(v, float):
+        return f"{v:.4g}"
+    return str(v)
+
+
+def write_json(path, obj) -> None:
+    Path(path).write_text(json.dumps(obj, indent=2, default=float) + "\n")

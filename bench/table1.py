@@ -1,0 +1,54 @@
+"""The paper's Table 1 for this implementation: mean Newton iterations per walk of biased SMS
+(first and second stage of the two-stage walk) and of `reuse` (its walks start at recorded
+vertices and use only the second stage), beside the paper's numbers, and walk success rates.
+
+    python bench/table1.py [--spp 4] [--scale 0.5]
+"""
+
+from __future__ import annotations
+
+import argparse
+
+from common import BENCH_SIZE, PAPER_TABLE1, print_table
+
+from causticl.engine import render
+from causticl.scene import load_scene
+
+
+def main() -> None:
+    ap = argparse.ArgumentParser(description=__doc__)
+    ap.add_argument("--spp", type=int, default=4)
+    ap.add_argument("--scale", type=float, default=0.5, help="fraction of the bench resolution")
+    ap.add_argument("--scenes", default=",".join(PAPER_TABLE1))
+    args = ap.parse_args()
+    rows = []
+    for name in args.scenes.split(","):
+        w, h = BENCH_SIZE[name]
+        sc = load_scene(name, width=int(w * args.scale), height=int(h * args.scale))
+        sms = render(sc, method="sms", spp=args.spp, progress=False).stats["manifold"]
+        reuse_r = render(sc, method="reuse", spp=args.spp, progress=False).stats
+        ru = reuse_r["manifold"]
+        sc.reuse.max_iterations = None  # the same budget as SMS, for comparison
+        ru20 = render(sc, method="reuse", spp=args.spp, progress=False).stats["manifold"]
+        paper = PAPER_TABLE1[name]
+        rows.append(
+            {
+                "scene": name,
+                "sms stage1": sms["newton_iterations_mean_stage1"] or None,
+                "sms stage2": sms["newton_iterations_mean_stage2"],
+                "reuse": ru["newton_iterations_mean"],
+                "reuse (budget 20)": ru20["newton_iterations_mean"],
+                "paper sms1": paper[0],
+                "paper sms2": paper[1],
+                "paper reuse": paper[2],
+                "sms success": sms["successes"] / max(sms["walks"], 1),
+                "reuse success": ru["successes"] / max(ru["walks"], 1),
+                "reuse trials/request": reuse_r["reuse"]["trials_mean"],
+            }
+        )
+    print(f"Mean Newton iterations per walk (failed walks included), {args.spp} spp, {args.scale} x bench resolution")
+    print_table(rows, list(rows[0]))
+
+
+if __name__ == "__main__":
+    main()
