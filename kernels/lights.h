@@ -13,6 +13,7 @@ typedef struct {
     int light;
 } LightSample;
 
+#ifdef HAS_AREA_LIGHT
 // Solid-angle density of reaching point p (normal n) on area light `li` from `ref`.
 inline float area_light_pdf(const SceneData* sc, int li, vec3 ref, vec3 p, vec3 n) {
     __global const Light* L = &sc->lights[li];
@@ -22,6 +23,7 @@ inline float area_light_pdf(const SceneData* sc, int li, vec3 ref, vec3 p, vec3 
     if (!(cos_l > 0.0f)) return 0.0f;
     return L->select_pdf * sc->surf.shapes[L->shape].inv_area * dist2 / cos_l;
 }
+#endif
 
 inline LightSample light_sample(const SceneData* sc, vec3 ref, float u_select, float2 u) {
     LightSample ls;
@@ -111,12 +113,14 @@ inline float env_light_pdf(const SceneData* sc) {
 #endif
 }
 
-// Shadow rays stop this fraction short of the light point so as not to hit the emitter itself.
+// Shadow rays stop this fraction short of the light point so as not to hit the emitter itself,
+// and also short by twice the ray offset at the light point: far from the origin (a scene
+// translated by 1e4) the light point's own float32 rounding exceeds the fraction.
 #define SHADOW_RAY_SHORTEN 1e-4f
 
 inline bool shadow_ray_blocked(const SceneData* sc, vec3 p, vec3 ng, int prim, vec3 wi, float dist) {
     vec3 o = offset_ray_origin(p, ng, wi);
-    float tmax = dist < INF_F ? dist * (1.0f - SHADOW_RAY_SHORTEN) : INF_F;
+    float tmax = dist < INF_F ? dist * (1.0f - SHADOW_RAY_SHORTEN) - 2.0f * RAY_OFFSET_REL * v3_max_abs(p + wi * dist) : INF_F;
     return trace_any(&sc->geom, o, wi, tmax, prim);
 }
 

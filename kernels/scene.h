@@ -32,7 +32,9 @@ typedef struct {
 #ifdef HAS_NORMALMAP
     __global const NormalMapInfo* nm_infos;
     __global const float4* nm_texels;
-    __global const float4* nm_moments;
+#ifdef SMS
+    __global const float4* nm_moments;  // the two-stage walk's LEAN slope moments
+#endif
 #endif
 } SceneData;
 

@@ -59,6 +59,7 @@ inline LightPoint sms_light_point(const SceneData* sc, Rng* rng) {
     }
     __global const Light* L = &sc->lights[li];
     lp.radiance = v3_from4(L->radiance);
+#ifdef HAS_POINT_LIGHT
     if (L->kind == LIGHT_POINT) {
         lp.p = v3_from4(L->position);
         lp.n = v3s(0.0f);
@@ -67,13 +68,17 @@ inline LightPoint sms_light_point(const SceneData* sc, Rng* rng) {
         lp.valid = true;
         return lp;
     }
-    if (L->kind != LIGHT_AREA) return lp;
-    PositionSample ps = sample_shape(sc, L->shape, u2, u_tri);
-    lp.p = ps.p;
-    lp.n = ps.n;
-    lp.weight = (float)ncaustic / ps.pdf_area;
-    lp.point = false;
-    lp.valid = true;
+#endif
+#ifdef HAS_AREA_LIGHT
+    if (L->kind == LIGHT_AREA) {
+        PositionSample ps = sample_shape(sc, L->shape, u2, u_tri);
+        lp.p = ps.p;
+        lp.n = ps.n;
+        lp.weight = (float)ncaustic / ps.pdf_area;
+        lp.point = false;
+        lp.valid = true;
+    }
+#endif
     return lp;
 }
 
@@ -264,7 +269,11 @@ inline vec3 chain_throughput(const SceneData* sc, const RS(Chain)* ch, vec3 x0, 
         vec3 wi = v3_normalize(xp - p);
 #ifdef HAS_MICROFACET
         if (i == 0 && co->rough) {
+#if MAX_CHAIN > 1
             vec3 xn = ch->k == 1 ? xl : RS(r3_to_f3)(ch->v[1].p);
+#else
+            vec3 xn = xl;  // one-vertex chains only: v[1] does not exist
+#endif
             T *= glossy_vertex_weight(sc, v, wi, v3_normalize(xn - p), co);
             continue;
         }
@@ -353,19 +362,21 @@ inline vec3 solution_contribution(const SceneData* sc, const Receiver* rc, const
 
 // Start direction of a trial: toward a uniform area sample on the caster (SMS), or toward the
 // caster's bounding-box centre (conductors) / the light point (dielectrics) for MNEE (notes 4.2).
+#ifdef MNEE
+inline vec3 mnee_target(__global const ShapeInfo* shp, const SceneData* sc, vec3 xl) {
+    int kind = sc->materials[shp->material].kind;
+    bool dielectric = kind == MAT_DIELECTRIC || kind == MAT_ROUGHDIELECTRIC;
+    return dielectric ? xl : (v3_from4(shp->bbox_min) + v3_from4(shp->bbox_max)) * 0.5f;
+}
+#endif
+
 inline vec3 trial_direction(const SceneData* sc, const Receiver* rc, int caster, vec3 xl, bool mnee, Rng* rng) {
     float2 u = rng_next2(rng);
     float ut = rng_next(rng);
-    __global const ShapeInfo* shp = &sc->surf.shapes[caster];
-    vec3 target;
-    if (mnee) {
-        int kind = sc->materials[shp->material].kind;
-        bool dielectric = kind == MAT_DIELECTRIC || kind == MAT_ROUGHDIELECTRIC;
-        target = dielectric ? xl : (v3_from4(shp->bbox_min) + v3_from4(shp->bbox_max)) * 0.5f;
-    } else {
-        target = sample_shape(sc, caster, u, ut).p;
-    }
-    return v3_normalize(target - rc->x0);
+#ifdef MNEE
+    if (mnee) return v3_normalize(mnee_target(&sc->surf.shapes[caster], sc, xl) - rc->x0);
+#endif
+    return v3_normalize(sample_shape(sc, caster, u, ut).p - rc->x0);
 }
 
 inline vec3 solution_contribution(const SceneData* sc, const Receiver* rc, const RS(Chain)* ch, const LightPoint* lp, const CasterOffset* co,

@@ -33,8 +33,9 @@
 // Node: rows lo_x, hi_x, lo_y, hi_y, lo_z, hi_z (float8 each), then the child slots (int8).
 #define BVH_NODE_ROWS 7
 #define BVH_CHILD_ROW 6
-// Traversal stack entries. The builder checks that no root-to-leaf path can push more (its
-// depth limit keeps the bound near 130 for any input).
+// Traversal stack entries. A path pushes at most (children - 1) per node; the builder checks
+// that no root-to-leaf path needs more, and its depth limit (40 SAH levels, then medians) keeps
+// the need below 7/3 * 72 < 170 for any input.
 #define BVH_STACK_SIZE 192
 // Child slot encoding: >= 0 an inner node; < 0 a leaf, ~slot = offset << 4 | (count - 1) << 1 | kind,
 // kind 0: `count` triangle packets from packet `offset`; kind 1: `count` analytic primitives,
@@ -91,6 +92,32 @@ typedef int8 bvh_vi;
 #define bvh_ctz(x) (31 - clz((x) & -(x)))
 #endif
 
+// CAUSTICL_X86_AVX (bvh.device_defines: a PoCL CPU device on an x86-64 host with AVX) enables
+// two things only such a device allows: vmovmskps for the child mask, and prefetches.
+#define BVH_PREFETCH_BYTES 256  // a node (224 bytes) or the first 1.6 packets of a leaf
+
+#ifdef CAUSTICL_X86_AVX
+// Bit i set where lane i of the comparison mask is set: one vmovmskps.
+inline int bvh_mask_bits(bvh_vi m) { return __builtin_ia32_movmskps256(as_float8(m)); }
+
+// Starts loading a pushed child while the nearer one is traversed (10-20% on incoherent rays).
+// PoCL's prefetch() is empty and __builtin_prefetch takes private pointers only; on a CPU device
+// all address spaces are one, so the global address goes through an integer.
+inline void bvh_prefetch_child(const Geometry* g, int c) {
+    if (c >= 0) {
+        ulong a = (ulong)(g->nodes + c * (BVH_NODE_ROWS * BVH_WIDTH / 4));
+        for (int k = 0; k < BVH_PREFETCH_BYTES; k += 64) __builtin_prefetch((const void*)(a + k), 0, 3);
+    }
+#ifdef HAS_TRIANGLES
+    else if ((~c & BVH_LEAF_ANALYTIC) == 0) {
+        ulong a = (ulong)(g->tris + ((~c) >> BVH_LEAF_OFFSET_SHIFT) * TRI_PACKET_FLOAT4S);
+        for (int k = 0; k < BVH_PREFETCH_BYTES; k += 64) __builtin_prefetch((const void*)(a + k), 0, 3);
+    }
+#endif
+}
+#else
+inline void bvh_prefetch_child(const Geometry* g, int c) {}
+
 // Bit i set where lane i of the comparison mask is set.
 inline int bvh_mask_bits(bvh_vi m) {
     m &= (bvh_vi)(1, 2, 4, 8, 16, 32, 64, 128);
@@ -98,6 +125,7 @@ inline int bvh_mask_bits(bvh_vi m) {
     int2 b = a.lo | a.hi;
     return b.x | b.y;
 }
+#endif
 
 inline float bvh_safe_dir(float d) { return m_abs(d) < BVH_MIN_DIR ? m_copysign(BVH_MIN_DIR, d) : d; }
 
@@ -205,24 +233,29 @@ __attribute__((always_inline)) inline bool bvh_trace(const Geometry* g, vec3 o, 
                     bool first_near = dist.a[i0] <= dist.a[i1];
                     int near = first_near ? i0 : i1, far = first_near ? i1 : i0;
                     stack_node[sp] = child[far];
+                    bvh_prefetch_child(g, child[far]);
                     stack_t[sp] = dist.a[far];
                     ++sp;
                     cur = child[near];
                     continue;
                 }
-                // Three or more: push all, then insertion-sort them so the nearest is on top.
+                // Three or more: push all, then insertion-sort them so the nearest is on top (an
+                // occlusion query takes them in any order: sorting cost it more than it saved).
                 int base = sp;
                 stack_node[sp] = child[i0];
+                bvh_prefetch_child(g, child[i0]);
                 stack_t[sp++] = dist.a[i0];
                 stack_node[sp] = child[i1];
+                bvh_prefetch_child(g, child[i1]);
                 stack_t[sp++] = dist.a[i1];
                 do {
                     int i = bvh_ctz(bits);
                     bits &= bits - 1;
                     stack_node[sp] = child[i];
+                    bvh_prefetch_child(g, child[i]);
                     stack_t[sp++] = dist.a[i];
                 } while (bits);
-                for (int i = base + 1; i < sp; ++i) {
+                for (int i = base + 1; i < sp && !any_hit; ++i) {
                     int n = stack_node[i];
                     float t = stack_t[i];
                     int j = i - 1;
@@ -241,10 +274,10 @@ __attribute__((always_inline)) inline bool bvh_trace(const Geometry* g, vec3 o, 
             int leaf = ~cur;
             int count = ((leaf >> BVH_LEAF_COUNT_SHIFT) & BVH_LEAF_COUNT_MASK) + 1;
             int offset = leaf >> BVH_LEAF_OFFSET_SHIFT;
-#if defined(HAS_TRIANGLES) && defined(GEOM_HAS_ANALYTIC)
-            if ((leaf & BVH_LEAF_ANALYTIC) == 0) {
-#endif
+            // The kind bit is tested even when only one kind is compiled in, so that a program
+            // missing a switch skips those leaves instead of misreading them.
 #ifdef HAS_TRIANGLES
+            if ((leaf & BVH_LEAF_ANALYTIC) == 0) {
                 __global const float4* pk = g->tris + offset * TRI_PACKET_FLOAT4S;
                 for (int k = 0; k < count; ++k, pk += TRI_PACKET_FLOAT4S) {
                     if (any_hit) {
@@ -253,11 +286,10 @@ __attribute__((always_inline)) inline bool bvh_trace(const Geometry* g, vec3 o, 
                         tri_packet_closest(pk, &tr, skip_prim, &t_best, &bu, &bv, &prim);
                     }
                 }
-#endif
-#if defined(HAS_TRIANGLES) && defined(GEOM_HAS_ANALYTIC)
-            } else {
+            }
 #endif
 #ifdef GEOM_HAS_ANALYTIC
+            if (leaf & BVH_LEAF_ANALYTIC) {
                 for (int k = 0; k < count; ++k) {
                     int id = g->analytic_ids[offset + k];
                     float t = analytic_leaf_test(g, id, o, d, t_best, skip_prim);
@@ -267,8 +299,6 @@ __attribute__((always_inline)) inline bool bvh_trace(const Geometry* g, vec3 o, 
                         prim = g->num_tris + id;
                     }
                 }
-#endif
-#if defined(HAS_TRIANGLES) && defined(GEOM_HAS_ANALYTIC)
             }
 #endif
         }

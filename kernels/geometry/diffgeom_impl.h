@@ -169,15 +169,18 @@ inline void RS(diffgeom)(const SurfaceData* sd, int prim, rfloat3 p_hit, rfloat 
     RS(dg_analytic)(sd, prim - sd->num_triangles, p_hit, hu, hv, g);
 }
 
-// The hit point of the ray (o, d) on primitive h->prim, and its local parameters, in the current
-// precision. Float: straight from the traversal. Double: the float traversal only decides which
-// primitive is hit; the intersection with that primitive is recomputed in double, so that the
-// float64 manifold walk is not limited by float ray casting.
-inline void RS(hit_point)(const SurfaceData* sd, const Hit* h, rfloat3 o, rfloat3 d, rfloat3* p, rfloat* hu, rfloat* hv) {
+// The hit point on primitive h->prim of the ray from o along d, and its local parameters, in the
+// current precision. The traversal (float, from the offset origin o_trace) only decides which
+// primitive is hit; the intersection with that primitive is recomputed from the true origin o.
+// Otherwise the point would sit on the offset ray, 2^-20 of the origin's coordinates off the ray
+// the walk means (geometry/ray.h): a bias of the walk's fixed point that is 1e-2 at 1e4 from
+// the world origin, and the float64 walk would be limited by float ray casting. Where the
+// recomputation finds no hit (a grazing ray that the float traversal saw touch), the
+// traversal's own hit stays.
+inline void RS(hit_point)(const SurfaceData* sd, const Hit* h, rfloat3 o_trace, rfloat3 o, rfloat3 d, rfloat3* p, rfloat* hu, rfloat* hv) {
     *hu = (rfloat)h->u;
     *hv = (rfloat)h->v;
-    *p = o + d * (rfloat)h->t;
-#ifdef REAL_DOUBLE
+    *p = o_trace + d * (rfloat)h->t;
 #ifdef HAS_TRIANGLES
     if (h->prim < sd->num_triangles) {
         int4 idx = sd->tri_vidx[h->prim];
@@ -199,14 +202,28 @@ inline void RS(hit_point)(const SurfaceData* sd, const Hit* h, rfloat3 o, rfloat
     if (ap->kind == SHAPE_RECTANGLE || ap->kind == SHAPE_DISK) {
         rfloat dn = RS(rdot)(az, d);
         if (r_abs(dn) > RL(0.0)) {
-            *p = o + d * (RS(rdot)(az, c - o) / dn);
-            *hu = RS(rdot)(RS(r3_from4)(ap->inv_x), *p - c);
-            *hv = RS(rdot)(RS(r3_from4)(ap->inv_y), *p - c);
+            // Relative to the centre first: o - c and the short d t keep their precision far
+            // from the world origin, where o + d t would not.
+            rfloat3 q = (o - c) + d * (RS(rdot)(az, c - o) / dn);
+#ifdef REAL_DOUBLE
+            // Local coordinates from the dual basis of the axes themselves, computed in double:
+            // the float32 inv_x, inv_y rows would distort them by 1e-8 relative, a floor the
+            // float64 walk's residual cannot get under.
+            rfloat3 ax = RS(r3_from4)(ap->ax), ay = RS(r3_from4)(ap->ay);
+            rfloat gxx = RS(rdot)(ax, ax), gxy = RS(rdot)(ax, ay), gyy = RS(rdot)(ay, ay);
+            rfloat qx = RS(rdot)(ax, q), qy = RS(rdot)(ay, q), ig = RL(1.0) / (gxx * gyy - gxy * gxy);
+            *hu = (gyy * qx - gxy * qy) * ig;
+            *hv = (gxx * qy - gxy * qx) * ig;
+#else
+            *hu = RS(rdot)(RS(r3_from4)(ap->inv_x), q);
+            *hv = RS(rdot)(RS(r3_from4)(ap->inv_y), q);
+#endif
+            *p = c + q;
         }
         return;
     }
     // Sphere and cylinder: the quadratic |q_perp(t)|^2 = r^2 in the components that matter,
-    // solved in the form that avoids cancellation; the root nearest the float hit is kept.
+    // solved in the form that avoids cancellation; the root nearest the traversal's hit is kept.
     rfloat r = (rfloat)ap->center.w;
     rfloat3 oc = o - c, dd = d;
     if (ap->kind == SHAPE_CYLINDER) {
@@ -222,8 +239,8 @@ inline void RS(hit_point)(const SurfaceData* sd, const Hit* h, rfloat3 o, rfloat
     if (disc < RL(0.0)) return;
     rfloat q = -(b + r_copysign(r_sqrt(disc), b));
     rfloat t0 = q / a, t1 = (q != RL(0.0)) ? (RS(rdot)(oc, oc) - r * r) / q : t0;
-    rfloat tf = (rfloat)h->t;
+    // The traversal's distance, measured from o instead of o_trace (d is unit).
+    rfloat tf = (rfloat)h->t + RS(rdot)(o_trace - o, d);
     rfloat t = r_abs(t0 - tf) < r_abs(t1 - tf) ? t0 : t1;
     *p = o + d * t;
-#endif
 }

@@ -10,6 +10,7 @@ typedef struct {
     float pdf_area; // density with respect to area: 1 / shape area
 } PositionSample;
 
+#ifdef HAS_DISK
 inline float2 square_to_uniform_disk_concentric(float2 u) {
     float x = 2.0f * u.x - 1.0f, y = 2.0f * u.y - 1.0f;
     if (x == 0.0f && y == 0.0f) return (float2)(0.0f, 0.0f);
@@ -24,14 +25,18 @@ inline float2 square_to_uniform_disk_concentric(float2 u) {
     float2 sc = m_sincos_pi(phi);
     return (float2)(r * sc.y, r * sc.x);
 }
+#endif
 
+#if defined(HAS_SPHERE) || defined(HAS_ENV_LIGHT)
 inline vec3 square_to_uniform_sphere(float2 u) {
     float z = 1.0f - 2.0f * u.y;
     float r = m_safe_sqrt(1.0f - z * z);
     float2 sc = m_sincos_2pi(u.x);
     return (vec3)(r * sc.y, r * sc.x, z);
 }
+#endif
 
+#ifdef HAS_TRIANGLES
 // Index of the first cdf entry above u in cdf[0..n) (cdf ascending, cdf[n-1] == 1).
 inline int cdf_search(__global const float* cdf, int n, float u) {
     int lo = 0, hi = n - 1;
@@ -43,7 +48,6 @@ inline int cdf_search(__global const float* cdf, int n, float u) {
     return lo;
 }
 
-#ifdef HAS_TRIANGLES
 inline PositionSample sample_mesh(__global const ShapeInfo* shp, __global const int* shape_tris, __global const float* shape_tri_cdf,
                                   __global const int4* tri_vidx, __global const float4* vert_pos, __global const float4* vert_n,
                                   float2 u, float u_tri) {

@@ -18,6 +18,23 @@
 #define WALK_MIN_SEGMENT_REL RL(1e-7)
 // Step halving below this fraction of the full Newton step means the walk cannot progress.
 #define WALK_MIN_BETA RL(1e-4)
+// A converged vertex's remaining Newton step may be this many times the threshold's angle times
+// its distance from the previous vertex: at a regular root it is below one (the Jacobian maps
+// displacement to angle with gain ~2 / distance), so the factor only rejects the flat
+// neighbourhoods of folds.
+#define WALK_STEP_REL RL(10.0)
+// |wi + eta wo| below this many ulps (per unit of 1 + eta) is rounding noise of the two unit
+// directions, each good to ~2 ulps and moved by as much again by the vertex's own rounding: the
+// half vector has no direction (x0, the vertex and the light collinear, the light behind).
+#define WALK_HALFVECTOR_MIN_ULPS RL(8.0)
+// A Newton step shorter than this many units in the last place of its vertex's coordinates
+// cannot reach a better representable point: the walk has converged as far as the precision of
+// the positions allows. Far from the world origin (a scene translated by 1e4: float32 positions
+// on a 1e-3 grid) the threshold's angle is finer than that grid and would otherwise never be met.
+// Where segments are about as long as the coordinates are large, 4 ulps move a constraint by
+// ~1e-6 at most, below the threshold: the rule only fires where the threshold asks for more than
+// the positions resolve. Two ulps are rounding noise, so the rule needs twice that.
+#define WALK_RESOLUTION_ULPS RL(4.0)
 
 typedef struct {
     rfloat3 p, gn, n, s, t;
@@ -94,14 +111,16 @@ inline void RS(vertex_frame_from_nm)(const NMFrame* f, RS(MVertex)* v) {
     v->dt_dv = RS(r3_from3)(f->dt_dv);
 }
 
-// Vertex at a hit of the ray (o, d): differential geometry, frame (normal-mapped at the given
-// smoothing, notes 4.3), the scattering type. A twosided conductor faces the side the ray came
-// from (notes 1.4: the ring is seen from inside).
-inline void RS(make_vertex)(const SceneData* sc, const Hit* h, rfloat3 o, rfloat3 d, float smoothing, rfloat3 offset, RS(MVertex)* v) {
+// Vertex at a hit of the ray from o along d, traced from the offset origin o_trace:
+// differential geometry, frame (normal-mapped at the given smoothing, notes 4.3), the scattering
+// type. A twosided conductor faces the side the ray came from (notes 1.4: the ring is seen from
+// inside).
+inline void RS(make_vertex)(const SceneData* sc, const Hit* h, rfloat3 o_trace, rfloat3 o, rfloat3 d, float smoothing, rfloat3 offset,
+                            RS(MVertex)* v) {
     RS(DiffGeom) g;
     rfloat3 p_hit;
     rfloat hu, hv;
-    RS(hit_point)(&sc->surf, h, o, d, &p_hit, &hu, &hv);
+    RS(hit_point)(&sc->surf, h, o_trace, o, d, &p_hit, &hu, &hv);
     RS(diffgeom)(&sc->surf, h->prim, p_hit, hu, hv, &g);
     __global const ShapeInfo* shp = &sc->surf.shapes[g.shape];
     __global const Material* m = &sc->materials[shp->material];
@@ -159,6 +178,7 @@ inline bool RS(scatter)(rfloat3 w, rfloat3 m, rfloat eta, rfloat3 dw, rfloat3 dm
         *dt_out = (m * dc + dm * c) * RL(2.0) - dw;
         return true;
     }
+#if defined(HAS_DIELECTRIC) || defined(HAS_ROUGHDIELECTRIC)
     rfloat3 mp = m, dmp = dm;
     rfloat e = RL(1.0) / eta;
     if (c < RL(0.0)) {
@@ -176,6 +196,9 @@ inline bool RS(scatter)(rfloat3 w, rfloat3 m, rfloat eta, rfloat3 dw, rfloat3 dm
     // k > 0 has already been required.
     *dt_out = -(dw - mp * dc - dmp * c) * e - dmp * sk - mp * (e * e * c * dc / sk);
     return true;
+#else
+    return false;  // eta != 1 only at dielectric vertices (make_vertex)
+#endif
 }
 
 // Frame whose x axis is r (unit): z = r x a for the world axis a least aligned with r, so the
@@ -190,8 +213,24 @@ inline void RS(constraint_frame)(rfloat3 r, rfloat3* ex, rfloat3* ey, rfloat3* e
     *ey = RS(rcross)(*ez, r);
 }
 
-inline rfloat2 RS(sph)(rfloat3 w, rfloat3 ex, rfloat3 ey, rfloat3 ez) {
-    return (rfloat2)(r_acos(RS(rclamp)(RS(rdot)(w, ez), RL(-1.0), RL(1.0))), r_atan2(RS(rdot)(w, ey), RS(rdot)(w, ex)));
+inline rfloat RS(wrap_pi)(rfloat a) {
+    if (a > RL(PI_F)) return a - RL(TWO_PI_F);
+    if (a < -RL(PI_F)) return a + RL(TWO_PI_F);
+    return a;
+}
+
+// sph(a) - sph(b), (theta, phi) = (acos(w.ez), atan2(w.ey, w.ex)), phi wrapped into [-pi, pi].
+// The theta difference is taken as asin(b.ez) - asin(a.ez), the same value without subtracting
+// two angles near pi/2 (directions near the frame's x axis have w.ez near 0): in float that
+// subtraction floors the constraint at the ulps of pi/2 (1.2e-7 each, and acos is good to a few),
+// above what the positions resolve. asin(z) = atan2(z, sqrt(1 - z^2)) keeps to the walk's two
+// transcendentals.
+inline rfloat RS(asin_unit)(rfloat z) { return r_atan2(z, r_sqrt(r_max(RL(1.0) - z * z, RL(0.0)))); }
+
+inline rfloat2 RS(sph_difference)(rfloat3 a, rfloat3 b, rfloat3 ex, rfloat3 ey, rfloat3 ez) {
+    rfloat za = RS(rclamp)(RS(rdot)(a, ez), RL(-1.0), RL(1.0)), zb = RS(rclamp)(RS(rdot)(b, ez), RL(-1.0), RL(1.0));
+    rfloat dphi = r_atan2(RS(rdot)(a, ey), RS(rdot)(a, ex)) - r_atan2(RS(rdot)(b, ey), RS(rdot)(b, ex));
+    return (rfloat2)(RS(asin_unit)(zb) - RS(asin_unit)(za), RS(wrap_pi)(dphi));
 }
 
 // d sph(w)[dw]: theta' = -(dw.ez) / sqrt(1 - (w.ez)^2), phi' = (x dy - y dx) / (x^2 + y^2).
@@ -201,11 +240,6 @@ inline rfloat2 RS(dsph)(rfloat3 w, rfloat3 dw, rfloat3 ex, rfloat3 ey, rfloat3 e
     return (rfloat2)(-dz / r_sqrt(r_max(RL(1.0) - z * z, R_EPS)), (x * dy - y * dx) / r_max(x * x + y * y, R_EPS));
 }
 
-inline rfloat RS(wrap_pi)(rfloat a) {
-    if (a > RL(PI_F)) return a - RL(TWO_PI_F);
-    if (a < -RL(PI_F)) return a + RL(TWO_PI_F);
-    return a;
-}
 
 // Constraint of one vertex: value C and the 2x2 blocks with respect to the previous vertex (A),
 // itself (B) and the next (N). prev_dp / next_dp: the neighbours' position partials (zero for a
@@ -256,7 +290,7 @@ inline int RS(vertex_constraint)(const RS(MVertex)* v, rfloat3 xp, rfloat3 dpp_d
         rfloat sign = eta == RL(1.0) ? RL(1.0) : RL(-1.0);
         rfloat3 ht = (wi + wo * eta) * sign;
         rfloat hl = RS(rlen)(ht);
-        if (!(hl > R_EPS)) return WALK_SINGULAR;
+        if (!(hl > WALK_HALFVECTOR_MIN_ULPS * R_EPS * (RL(1.0) + eta))) return WALK_SINGULAR;
         rfloat3 h = ht / hl;
         *C = (rfloat2)(RS(rdot)(h, v->s) - v->o.x, RS(rdot)(h, v->t) - v->o.y);
         for (int j = 0; j < 6; ++j) {
@@ -273,8 +307,7 @@ inline int RS(vertex_constraint)(const RS(MVertex)* v, rfloat3 xp, rfloat3 dpp_d
         rfloat3 r = primary ? wo : wi;
         rfloat3 ex, ey, ez;
         RS(constraint_frame)(r, &ex, &ey, &ez);
-        rfloat2 a = RS(sph)(r, ex, ey, ez), b = RS(sph)(tdir, ex, ey, ez);
-        *C = (rfloat2)(a.x - b.x, RS(wrap_pi)(a.y - b.y));
+        *C = RS(sph_difference)(r, tdir, ex, ey, ez);
         for (int j = 0; j < 6; ++j) {
             rfloat3 dt;
             if (primary) {
@@ -354,6 +387,7 @@ inline int RS(trace_chain)(const SceneData* sc, rfloat3 x0, vec3 x0_ng, int x0_p
     bool seeding = spec->k == 0;
     int want = seeding ? MAX_CHAIN : spec->k;
     float3 of = offset_ray_origin(RS(r3_to_f3)(x0), x0_ng, RS(r3_to_f3)(dir));
+    rfloat3 origin = x0;  // the true origin of the current segment (of is its offset copy)
     int skip = x0_prim;
     ch->k = 0;
     for (int i = 0; i < want; ++i) {
@@ -366,7 +400,7 @@ inline int RS(trace_chain)(const SceneData* sc, rfloat3 x0, vec3 x0_ng, int x0_p
             return (seeding && i > 0) ? WALK_OK : WALK_OTHER_SHAPE;
         rfloat3 ofr = RS(r3_from3)(of);
         RS(MVertex)* v = &ch->v[i];
-        RS(make_vertex)(sc, &h, ofr, dir, spec->smoothing, spec->offsets[i], v);
+        RS(make_vertex)(sc, &h, ofr, origin, dir, spec->smoothing, spec->offsets[i], v);
         ch->k = i + 1;
         if (i + 1 == want) break;
         rfloat3 dm_du, dm_dv, nd, tmp;
@@ -375,6 +409,7 @@ inline int RS(trace_chain)(const SceneData* sc, rfloat3 x0, vec3 x0_ng, int x0_p
         if (!RS(scatter)(-dir, m, v->eta, z, z, &nd, &tmp)) return seeding ? WALK_OK : WALK_TIR;
         dir = RS(rnormalize)(nd);
         of = offset_ray_origin(RS(r3_to_f3)(v->p), RS(r3_to_f3)(v->gn), RS(r3_to_f3)(dir));
+        origin = v->p;
         skip = v->prim;
     }
     return WALK_OK;
@@ -400,6 +435,30 @@ inline bool RS(event_types_ok)(const RS(Chain)* ch, rfloat3 x0, rfloat3 xl) {
     return true;
 }
 
+// Every vertex's Newton step dx (in its (u, v)) is below the resolution of its coordinates.
+inline bool RS(step_below_resolution)(const RS(Chain)* ch, const rfloat2* dx) {
+    for (int i = 0; i < ch->k; ++i) {
+        const RS(MVertex)* v = &ch->v[i];
+        rfloat3 step = v->dp_du * dx[i].x + v->dp_dv * dx[i].y;
+        rfloat coord = r_max(r_abs(v->p.x), r_max(r_abs(v->p.y), r_abs(v->p.z)));
+        if (!(RS(rlen)(step) <= WALK_RESOLUTION_ULPS * R_EPS * coord)) return false;
+    }
+    return true;
+}
+
+// Every vertex's full Newton step is within the residual threshold's angle seen from the
+// previous vertex (times WALK_STEP_REL): at a regular root the step is about threshold x
+// distance / 2, near a fold (a near-singular Jacobian) it is much longer.
+inline bool RS(step_within_threshold)(const RS(Chain)* ch, rfloat3 x0, const rfloat2* dx, rfloat thr) {
+    for (int i = 0; i < ch->k; ++i) {
+        const RS(MVertex)* v = &ch->v[i];
+        rfloat3 step = v->dp_du * dx[i].x + v->dp_dv * dx[i].y;
+        rfloat3 prev = i == 0 ? x0 : ch->v[i - 1].p;
+        if (!(RS(rlen)(step) <= WALK_STEP_REL * thr * RS(rlen)(v->p - prev))) return false;
+    }
+    return true;
+}
+
 inline bool RS(converged)(const RS(ChainSystem)* sys, int k, rfloat thr) {
     for (int i = 0; i < k; ++i)
         if (!(RS(rdot)((rfloat3)(sys->C[i].x, sys->C[i].y, RL(0.0)), (rfloat3)(sys->C[i].x, sys->C[i].y, RL(0.0))) < thr * thr)) return false;
@@ -411,7 +470,9 @@ inline bool RS(converged)(const RS(ChainSystem)* sys, int k, rfloat thr) {
 // from x0, so the shapes stay those of the start chain. A failed reprojection halves the step
 // (one iteration each); a successful one lets it grow back. Convergence is tested before every
 // step, so a start that already satisfies the constraints succeeds with zero iterations, and
-// after the last allowed step. Returns a WALK_* cause; *iterations counts the steps tried.
+// after the last allowed step; a Newton step below the resolution of the positions, once
+// taken, is convergence too (WALK_RESOLUTION_ULPS). Returns a WALK_* cause; *iterations
+// counts the steps tried.
 inline int RS(walk)(const SceneData* sc, rfloat3 x0, vec3 x0_ng, int x0_prim, rfloat3 xl, RS(ChainSpec)* spec, RS(Chain)* ch,
                     const RS(WalkParams)* wp, int* iterations) {
     rfloat3 z = (rfloat3)(RL(0.0));
@@ -419,15 +480,25 @@ inline int RS(walk)(const SceneData* sc, rfloat3 x0, vec3 x0_ng, int x0_prim, rf
     for (int i = 0; i < ch->k; ++i) spec->shapes[i] = ch->v[i].shape;
     rfloat beta = RL(1.0);
     int it = 0;
+    bool at_resolution = false;
     RS(ChainSystem) sys;
     for (;;) {
         *iterations = it;
         int err = RS(chain_system)(ch, x0, xl, z, z, wp->halfvector, wp->min_seg, &sys);
         if (err != WALK_OK) return err;
-        if (RS(converged)(&sys, ch->k, wp->threshold)) return RS(event_types_ok)(ch, x0, xl) ? WALK_OK : WALK_WRONG_EVENT;
-        if (it >= wp->max_iterations) return WALK_BUDGET;
+        if (at_resolution) return RS(event_types_ok)(ch, x0, xl) ? WALK_OK : WALK_WRONG_EVENT;
+        bool small = RS(converged)(&sys, ch->k, wp->threshold);
+        if (!small && it >= wp->max_iterations) return WALK_BUDGET;
         rfloat2 dx[MAX_CHAIN];
         if (!RS(solve_chain)(&sys, ch->k, sys.C, dx)) return WALK_SINGULAR;
+        // A small residual is a solution only if Newton would not move the vertices further:
+        // near a fold the constraint is flat, and a whole neighbourhood of the double root
+        // passes the residual test; counting each point of it as a distinct solution
+        // multiplies the (large) contribution there.
+        if (small && RS(step_within_threshold)(ch, x0, dx, wp->threshold)) return RS(event_types_ok)(ch, x0, xl) ? WALK_OK : WALK_WRONG_EVENT;
+        if (it >= wp->max_iterations) return small ? WALK_SINGULAR : WALK_BUDGET;
+        // This last step is still taken: it lands within rounding noise of the solution.
+        at_resolution = RS(step_below_resolution)(ch, dx);
         for (;;) {
             const RS(MVertex)* v0 = &ch->v[0];
             rfloat3 target = v0->p - (v0->dp_du * dx[0].x + v0->dp_dv * dx[0].y) * beta;
