@@ -38,7 +38,7 @@ Scattering
     Derivative arguments dw, dm are (k, 3) arrays: one row per parameter.
 
 Constraints and linear algebra
-    angle_frame(r0) -> (3, 3) rows e_x, e_y, e_z;  sph_frame(w, F);  d_sph_frame(w, dw, F)
+    angle_frame(r0, basis=None) -> (3, 3) rows e_x, e_y, e_z;  sph_frame(w, F);  d_sph_frame(w, dw, F)
     vertex_constraint(v, x_prev, x_next, dP_prev=None, dP_next=None, offset=None, kind='angle',
                       frame=None, min_segment=0.0) -> (C_i (2,), (A_i, B_i, C_i), frame)
     constraint(chain, x0, xl, kind='angle'|'halfvector', frames=None, offsets=None,
@@ -565,11 +565,15 @@ def d_scatter(w, m, dw, dm, material):
 # Constraints
 
 
-def angle_frame(r0):
-    """Rows e_x = r0, e_y, e_z: r0 sits on the equator, far from the poles of (theta, phi)."""
+def angle_frame(r0, basis=None):
+    """Rows e_x = r0, e_y, e_z: r0 sits on the equator, far from the poles of (theta, phi).
+
+    e_z is r0 x a for the axis a of `basis` (rows; the vertex's shading frame s, t, n, so that the
+    constraint turns with the scene; world x, y, z when None) least aligned with r0, the first
+    of tied axes in row order."""
     r0 = np.asarray(r0, float)
-    a = np.zeros(3)
-    a[int(np.argmin(np.abs(r0)))] = 1.0  # argmin returns the first of tied axes (x, y, z order)
+    basis = np.eye(3) if basis is None else np.asarray(basis, float)
+    a = basis[int(np.argmin(np.abs(basis @ r0)))]
     ez = _unit(np.cross(r0, a))
     return np.array([r0, np.cross(ez, r0), ez])
 
@@ -637,7 +641,7 @@ def vertex_constraint(v, x_prev, x_next, dP_prev=None, dP_next=None, offset=None
         target = scatter(src, m, mat)
         if target is None:
             raise ManifoldFailure(TIR, "no valid constraint form")
-        F = angle_frame(r) if frame is None else frame["F"]
+        F = angle_frame(r, np.array([v["s"], v["t"], v["n"]])) if frame is None else frame["F"]
         C = sph_frame(r, F) - sph_frame(target, F)
         C[1] = _wrap_pi(C[1])
         dC = d_sph_frame(r, dr, F) - d_sph_frame(target, d_scatter(src, m, dsrc, dm, mat), F)

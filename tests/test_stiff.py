@@ -342,6 +342,24 @@ def test_pole_directions_match_rotated_copy(case, rng):
 
 
 @pytest.mark.parametrize("case", ["mirror, light along +z", "slab, light along -z"])
+def test_pole_directions_rotated_copy_from_random_seeds(case, rng):
+    """From uniformly sampled seeds too, the pole configuration and its generically rotated copy
+    walk alike: the constraint frame is built on the vertex's shading frame, which turns with the
+    scene, so the same seeds succeed (up to float32 rounding of the rotated inputs)."""
+    n = 256
+    build, kw, p, x0, xl, exact = _pole_case(case, rng, n)
+    u = rng.random((n, 2))
+    outs = []
+    for rot in (np.eye(3), GENERIC_ROTATION):
+        sc, _ = build(rot, **kw)
+        outs.append(solve(sc, f32(x0 @ rot.T), f32(xl @ rot.T), u, caster=0))
+    a, b = outs
+    assert (a["converged"] == b["converged"]).mean() >= 0.98
+    both = a["converged"] & b["converged"]
+    assert (a["iterations"][both] == b["iterations"][both]).mean() >= 0.9
+
+
+@pytest.mark.parametrize("case", ["mirror, light along +z", "slab, light along -z"])
 def test_pole_directions_from_random_seeds(case, rng):
     """The same configurations walked from seeds all over the caster: successes as the float64
     reference's, solutions exact."""

@@ -201,13 +201,12 @@ inline bool RS(scatter)(rfloat3 w, rfloat3 m, rfloat eta, rfloat3 dw, rfloat3 dm
 #endif
 }
 
-// Frame whose x axis is r (unit): z = r x a for the world axis a least aligned with r, so the
-// spherical coordinates of directions near r have theta near pi/2 and phi near 0.
-inline void RS(constraint_frame)(rfloat3 r, rfloat3* ex, rfloat3* ey, rfloat3* ez) {
-    rfloat ax = r_abs(r.x), ay = r_abs(r.y), az = r_abs(r.z);
-    rfloat3 a = (ax <= ay && ax <= az) ? (rfloat3)(RL(1.0), RL(0.0), RL(0.0))
-              : (ay <= az)             ? (rfloat3)(RL(0.0), RL(1.0), RL(0.0))
-                                       : (rfloat3)(RL(0.0), RL(0.0), RL(1.0));
+// Frame whose x axis is r (unit): z = r x a for the axis a of the vertex's shading frame (s, t, n)
+// least aligned with r, so the spherical coordinates of directions near r have theta near pi/2
+// and phi near 0, and the constraint turns with the scene (a rotated copy walks the same way).
+inline void RS(constraint_frame)(rfloat3 r, const RS(MVertex)* v, rfloat3* ex, rfloat3* ey, rfloat3* ez) {
+    rfloat as = r_abs(RS(rdot)(r, v->s)), at = r_abs(RS(rdot)(r, v->t)), an = r_abs(RS(rdot)(r, v->n));
+    rfloat3 a = (as <= at && as <= an) ? v->s : (at <= an) ? v->t : v->n;
     *ex = r;
     *ez = RS(rnormalize)(RS(rcross)(r, a));
     *ey = RS(rcross)(*ez, r);
@@ -306,7 +305,7 @@ inline int RS(vertex_constraint)(const RS(MVertex)* v, rfloat3 xp, rfloat3 dpp_d
         if (!primary && !RS(scatter)(wo, m, v->eta, z, z, &tdir, &tmp)) return WALK_TIR;
         rfloat3 r = primary ? wo : wi;
         rfloat3 ex, ey, ez;
-        RS(constraint_frame)(r, &ex, &ey, &ez);
+        RS(constraint_frame)(r, v, &ex, &ey, &ez);
         *C = RS(sph_difference)(r, tdir, ex, ey, ez);
         for (int j = 0; j < 6; ++j) {
             rfloat3 dt;
