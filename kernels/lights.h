@@ -124,7 +124,10 @@ inline bool shadow_ray_blocked(const SceneData* sc, vec3 p, vec3 ng, int prim, v
     return trace_any(&sc->geom, o, wi, tmax, prim);
 }
 
+// Power heuristic a^2 / (a^2 + b^2) in the ratio form: a density of a far or tiny light (or of
+// a grazing sample) can exceed 1.8e19, whose square is inf in float32 and inf / inf NaN.
 inline float mis_power(float a, float b) {
-    float a2 = a * a, b2 = b * b;
-    return a2 > 0.0f ? a2 / (a2 + b2) : 0.0f;
+    if (!(a > 0.0f)) return 0.0f;
+    float r = b / a;
+    return 1.0f / (1.0f + r * r);
 }

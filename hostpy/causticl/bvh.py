@@ -1,10 +1,13 @@
 """The scene BVH: a binned-SAH build over triangles and analytic primitives, collapsed to 8-wide nodes.
 
-Build: a top-down binary build, one level at a time. The per-primitive work of a level (bounds,
-binning, SAH, partition) runs in `kernels/bvh_build.cl` on the CPU OpenCL device, one task per
-work-item; numpy keeps the tasks and nodes. The binary tree is then collapsed to BVH_WIDTH-wide
-nodes (each node repeatedly opens its largest child) and triangles are laid out in leaf order as
-packets of four (kernels/geometry/intersect.h), so a leaf's data is contiguous in memory.
+Build, in three steps:
+1. A top-down binary build with binned SAH (up to 32 bins per axis), one level at a time. The
+   per-primitive work of a level (binning, SAH, partition, children's bounds) runs in
+   `kernels/bvh_build.cl` on the CPU OpenCL device, one task per work-item; numpy keeps the
+   tasks and nodes. Leaves hold one kind of primitive, at most 8.
+2. The binary tree is collapsed to WIDTH-wide nodes by dynamic programming on the SAH cost.
+3. Nodes are laid out depth-first, and triangles in leaf order as packets of four
+   (kernels/geometry/intersect.h), so that a subtree's data is contiguous in memory.
 
 Device layout (kernels/traverse.h is the other half of this contract):
   nodes         float32 (N, 7, 8): rows lo_x hi_x lo_y hi_y lo_z hi_z, then 8 int32 child slots
@@ -12,20 +15,26 @@ Device layout (kernels/traverse.h is the other half of this contract):
   tri_loc       int32 (T,): triangle id -> packet * 4 + lane (-1 for a triangle left out)
   analytic      AnalyticPrim (A,): as given
   analytic_ids  int32: analytic leaf entries -> AnalyticPrim index
-Primitives with non-finite coordinates are left out (they can never be hit).
+followed by the scalar num_triangles (GEOMETRY_ARGS). Primitive ids are the caller's: triangles
+0..T-1 in the order given, analytic primitives T + i. Primitives with non-finite coordinates are
+left out (they can never be hit).
 """
 
 from __future__ import annotations
 
+import platform
 import time
 from dataclasses import dataclass, field
+from functools import lru_cache
 
 import numpy as np
 import pyopencl as cl
 
 from . import program, structs
-from .errors import DeviceError
+from .errors import DeviceError, InputError
 
+# Layout constants mirrored in kernels/traverse.h and geometry/intersect.h (tests/test_bvh.py
+# compares them with the compiled header).
 WIDTH = 8
 NODE_ROWS = 7
 PACKET = 4
@@ -56,6 +65,8 @@ _BUILD_KERNEL = "bvh_build.cl"
 
 @dataclass
 class BVH:
+    """Host arrays of the device layout (module docstring) and figures of the build."""
+
     nodes: np.ndarray
     tris: np.ndarray
     tri_loc: np.ndarray
@@ -64,11 +75,11 @@ class BVH:
     num_triangles: int
     num_analytic: int
     build_s: float
-    num_nodes: int
+    num_nodes: int  # wide nodes
     num_leaves: int
     num_binary_nodes: int
-    sah_cost: float
-    max_stack: int
+    sah_cost: float  # relative to the root box, SAH_NODE_COST per node and SAH_PRIM_COST per packet
+    max_stack: int  # largest traversal stack a ray can need
     bounds: np.ndarray  # (2, 3) scene box, float32
     kinds: set = field(default_factory=set)  # feature switches the primitives need
 
@@ -95,6 +106,33 @@ class BVH:
     def defines(self) -> dict[str, int]:
         """The HAS_* switches for the primitive kinds present."""
         return {k: 1 for k in sorted(self.kinds)}
+
+
+@lru_cache(maxsize=1)
+def _host_has_avx() -> bool:
+    if platform.machine().lower() not in ("x86_64", "amd64"):
+        return False
+    try:
+        with open("/proc/cpuinfo") as f:
+            for line in f:
+                if line.startswith("flags"):
+                    return " avx " in f" {line.split(':', 1)[1].strip()} "
+    except OSError:
+        pass
+    return False
+
+
+def device_defines(device) -> dict[str, int]:
+    """Traversal switches that depend on the device rather than the scene.
+
+    CAUSTICL_X86_AVX: the child-mask extraction of the 8-wide node test becomes one vmovmskps
+    (10% faster where node tests dominate), and pushed children are prefetched (10-20% on
+    incoherent rays). Only for PoCL CPU devices on an x86-64 host with AVX, where PoCL compiles
+    for the host CPU and all address spaces are one; elsewhere the portable forms are used.
+    """
+    if device.is_pocl and device.is_cpu and _host_has_avx():
+        return {"CAUSTICL_X86_AVX": 1}
+    return {}
 
 
 # ---------------------------------------------------------------------------------------------
@@ -168,10 +206,10 @@ def _build_env():
         from .clcontext import context_and_queue
         from .device import select_devices
 
-        cpus = select_devices("cpu")
-        if not cpus:
-            raise DeviceError("the BVH build needs an OpenCL CPU device (pocl-binary-distribution provides one)")
-        device = cpus[0]
+        try:
+            device = select_devices("cpu")[0]
+        except InputError as exc:
+            raise DeviceError("the BVH build needs an OpenCL CPU device (pocl-binary-distribution provides one)") from exc
         ctx, queue = context_and_queue(device)
         built = program.build(ctx, device, [_BUILD_KERNEL], {})
         _BUILD_ENV.update(device=device, ctx=ctx, queue=queue, kernel=built.kernel("bvh_split_level"))
@@ -188,6 +226,7 @@ class _Binary:
     count: np.ndarray
     perm: np.ndarray  # primitive ids in leaf order
     n: int
+    level_starts: list  # node ids are allocated level by level: level k is level_starts[k]..[k+1]
 
 
 def _build_binary(
@@ -202,20 +241,23 @@ def _build_binary(
     begin = np.zeros(cap, np.int64)
     count = np.zeros(cap, np.int64)
     if nv == 0:
-        return _Binary(lo[:0], hi[:0], left[:0], right[:0], begin[:0], count[:0], valid_ids.astype(np.int32), 0)
+        return _Binary(lo[:0], hi[:0], left[:0], right[:0], begin[:0], count[:0], valid_ids.astype(np.int32), 0, [0])
 
     env = _build_env()
     ctx, queue, kernel = env["ctx"], env["queue"], env["kernel"]
     mf = cl.mem_flags
-    lo4 = np.zeros((len(prim_lo), 4), np.float32)
-    hi4 = np.zeros((len(prim_hi), 4), np.float32)
-    lo4[:, :3] = prim_lo
-    hi4[:, :3] = prim_hi
-    d_lo = cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=lo4)
-    d_hi = cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=hi4)
-    perm = valid_ids.astype(np.int32)
-    d_perm = cl.Buffer(ctx, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=perm)
-    d_scratch = cl.Buffer(ctx, mf.READ_WRITE, size=perm.nbytes)
+    # Boxes and ids in task order; the kernel partitions them into the other set of buffers level
+    # by level, and writes a leaf's ids to perm. (Ids stay out of the boxes' spare lane: as floats
+    # they are denormals, which cost x86 a microcode assist in every add.)
+    lo4 = np.zeros((nv, 4), np.float32)
+    hi4 = np.zeros((nv, 4), np.float32)
+    lo4[:, :3] = prim_lo[valid_ids]
+    hi4[:, :3] = prim_hi[valid_ids]
+    ids = valid_ids.astype(np.int32)
+    src = [cl.Buffer(ctx, mf.READ_WRITE | mf.COPY_HOST_PTR, hostbuf=a) for a in (lo4, hi4, ids)]
+    dst = [cl.Buffer(ctx, mf.READ_WRITE, size=a.nbytes) for a in (lo4, hi4, ids)]
+    perm = np.empty(nv, np.int32)
+    d_perm = cl.Buffer(ctx, mf.WRITE_ONLY, size=perm.nbytes)
 
     # The root's centroid box may be its whole box: binning clamps, and its children get exact ones.
     t_box = np.zeros((1, 4, 4), np.float32)
@@ -227,6 +269,7 @@ def _build_binary(
     t_node = np.zeros(1, np.int64)
     depth = 0
     n_nodes = 1
+    level_starts = [0, 1]
     local = program.LOCAL_SIZE
     while len(t_begin):
         nt = len(t_begin)
@@ -241,8 +284,9 @@ def _build_binary(
         d_split = cl.Buffer(ctx, mf.WRITE_ONLY, size=16 * nt)
         d_child_box = cl.Buffer(ctx, mf.WRITE_ONLY, size=128 * nt)
         groups = max(2, -(-nt // local))
-        kernel(queue, (groups * local,), (local,), d_lo, d_hi, d_perm, d_scratch, d_tasks, d_task_box, d_split,
-               d_child_box, np.int32(nt), np.int32(groups), np.int32(num_triangles))
+        kernel(queue, (groups * local,), (local,), *src, *dst, d_perm, d_tasks, d_task_box, d_split, d_child_box,
+               np.int32(nt), np.int32(groups), np.int32(num_triangles))
+        src, dst = dst, src
         split = np.empty((nt, 4), np.int32)
         cl.enqueue_copy(queue, split, d_split)
         lo[t_node] = t_box[:, 0, :3]
@@ -261,6 +305,7 @@ def _build_binary(
         left[t_node[s]] = kids
         right[t_node[s]] = kids + 1
         n_nodes += 2 * ns
+        level_starts.append(n_nodes)
         nl = split[s, 1].astype(np.int64)
         sb, sc = t_begin[s], t_count[s]
         t_begin = np.stack([sb, sb + nl], axis=1).reshape(-1)
@@ -272,45 +317,90 @@ def _build_binary(
     cl.enqueue_copy(queue, perm, d_perm)
     queue.finish()
     n = n_nodes
-    return _Binary(lo[:n], hi[:n], left[:n], right[:n], begin[:n], count[:n], perm, n)
+    return _Binary(lo[:n], hi[:n], left[:n], right[:n], begin[:n], count[:n], perm, n, level_starts)
 
 
 # ---------------------------------------------------------------------------------------------
 # wide collapse and layout
 
 
-def _collapse(b: _Binary) -> list[np.ndarray]:
-    """Wide nodes level by level: each row lists the binary nodes that become its children."""
+def _leaf_units(b: _Binary, num_triangles: int) -> np.ndarray:
+    """Tests a binary leaf costs: triangle packets, or analytic primitives one by one."""
+    first = b.perm[np.minimum(b.begin, max(len(b.perm) - 1, 0))].astype(np.int64) if len(b.perm) else np.zeros(b.n, np.int64)
+    return np.where(first >= num_triangles, b.count, (b.count + PACKET - 1) // PACKET)
+
+
+def _collapse(b: _Binary, num_triangles: int) -> list[np.ndarray]:
+    """Groups the binary tree into WIDTH-wide nodes with the least SAH cost.
+
+    Dynamic programming over the binary tree (after Ylitie, Karras and Laine 2017): cost(n, j) is
+    the cheapest way to hand subtree n to a wide parent as at most j child slots, either n itself
+    (a leaf, or a wide node made at n) or a split of the j slots between n's two children. Greedy
+    top-down collapsing leaves bottom nodes with two children when the tree's depth is not a
+    multiple of log2(WIDTH); the optimum fills them. Returns the wide nodes level by level, each
+    row listing the binary nodes that become its children.
+    """
     if b.n == 0:
         return [np.full((1, WIDTH), -1, np.int64)]
-    area = _half_area(b.lo, b.hi)
     inner = b.left >= 0
     if not inner[0]:
         row = np.full((1, WIDTH), -1, np.int64)
         row[0, 0] = 0
         return [row]
+    area = _half_area(b.lo, b.hi)
+    as_slot = np.where(inner, 0.0, SAH_PRIM_COST * area * _leaf_units(b, num_triangles))  # cost(n, 1..W)
+    cost = np.repeat(as_slot[:, None], WIDTH + 1, axis=1)
+    cost[:, 0] = np.inf
+    choice = np.zeros((b.n, WIDTH + 1), np.int8)  # 0: n is one slot; k: k slots left, j - k right
+    node_split = np.zeros(b.n, np.int8)  # the split of WIDTH slots when n is a wide node
+    starts = b.level_starts
+    for lv in range(len(starts) - 2, -1, -1):
+        ids = np.arange(starts[lv], starts[lv + 1])
+        ids = ids[inner[ids]]
+        if not len(ids):
+            continue
+        cl, cr = cost[b.left[ids]], cost[b.right[ids]]
+        split = np.full((len(ids), WIDTH + 1), np.inf)
+        best_k = np.zeros((len(ids), WIDTH + 1), np.int8)
+        rows = np.arange(len(ids))
+        for j in range(2, WIDTH + 1):
+            cand = cl[:, 1:j] + cr[:, j - 1 : 0 : -1]  # k = 1..j-1 slots left, j-k right
+            k = np.argmin(cand, axis=1)
+            split[:, j] = cand[rows, k]
+            best_k[:, j] = k + 1
+        as_node = SAH_NODE_COST * area[ids] + split[:, WIDTH]
+        node_split[ids] = best_k[:, WIDTH]
+        cheaper = split[:, 2:] < as_node[:, None]
+        cost[ids, 1] = as_node
+        cost[ids, 2:] = np.where(cheaper, split[:, 2:], as_node[:, None])
+        choice[ids, 2:] = np.where(cheaper, best_k[:, 2:], 0)
+
     levels = []
     roots = np.zeros(1, np.int64)
     while len(roots):
         n = len(roots)
+        k = node_split[roots].astype(np.int64)
+        e_row = np.concatenate([np.arange(n), np.arange(n)])
+        e_node = np.concatenate([b.left[roots], b.right[roots]])
+        e_budget = np.concatenate([k, WIDTH - k])
+        out_row, out_node = [], []
+        while len(e_row):
+            c = choice[e_node, e_budget].astype(np.int64)
+            take = c == 0
+            out_row.append(e_row[take])
+            out_node.append(e_node[take])
+            x, kx, jx, rx = e_node[~take], c[~take], e_budget[~take], e_row[~take]
+            e_row = np.concatenate([rx, rx])
+            e_node = np.concatenate([b.left[x], b.right[x]])
+            e_budget = np.concatenate([kx, jx - kx])
+        r = np.concatenate(out_row)
+        nodes = np.concatenate(out_node)
+        order = np.argsort(r, kind="stable")
+        r, nodes = r[order], nodes[order]
+        first = np.searchsorted(r, np.arange(n))
+        col = np.arange(len(r)) - first[r]
         ch = np.full((n, WIDTH), -1, np.int64)
-        ch[:, 0] = b.left[roots]
-        ch[:, 1] = b.right[roots]
-        nch = np.full(n, 2, np.int64)
-        rows = np.arange(n)
-        for _ in range(WIDTH - 2):
-            safe = np.maximum(ch, 0)
-            openable = (ch >= 0) & inner[safe]
-            score = np.where(openable, area[safe], -1.0)
-            j = np.argmax(score, axis=1)
-            ok = score[rows, j] >= 0.0
-            if not ok.any():
-                break
-            r, jj = rows[ok], j[ok]
-            old = ch[r, jj]
-            ch[r, jj] = b.left[old]
-            ch[r, nch[ok]] = b.right[old]
-            nch[ok] += 1
+        ch[r, col] = nodes
         levels.append(ch)
         kids = ch[ch >= 0]
         roots = kids[inner[kids]]
@@ -325,14 +415,40 @@ def _layout(b: _Binary, levels: list[np.ndarray], tris: np.ndarray, num_triangle
     nodes[:, 1:6:2, :] = -np.inf
     child = np.zeros((n_wide, WIDTH), np.int32)
 
-    # Leaves in breadth-first order of their slots, so that siblings' data is adjacent.
-    slots = np.concatenate(levels, axis=0)  # (n_wide, WIDTH) binary ids or -1
+    # Wide nodes come from `levels` breadth-first: the inner slots, in row-major order, are wide
+    # nodes 1, 2, ... Subtree sizes and stack needs are gathered bottom-up in that numbering.
+    slots_bfs = np.concatenate(levels, axis=0)  # (n_wide, WIDTH) binary ids or -1
+    used_bfs = slots_bfs >= 0
+    inner_bfs = used_bfs & (inner[np.maximum(slots_bfs, 0)] if b.n else False)
+    kid_bfs = np.zeros((n_wide, WIDTH), np.int64)
+    kid_bfs[inner_bfs] = 1 + np.arange(int(inner_bfs.sum()))
+    starts = np.cumsum([0] + [len(L) for L in levels])
+    size = np.ones(n_wide, np.int64)
+    # Largest stack a root-to-leaf path can push: each node pushes at most (children - 1).
+    need = np.maximum(used_bfs.sum(axis=1) - 1, 0).astype(np.int64)
+    below = np.zeros(n_wide, np.int64)
+    for li in range(len(levels) - 1, -1, -1):
+        rows = slice(starts[li], starts[li + 1])
+        kid = np.where(inner_bfs[rows], kid_bfs[rows], 0)
+        size[rows] = 1 + np.where(inner_bfs[rows], size[kid], 0).sum(axis=1)
+        below[rows] = np.where(inner_bfs[rows], need[kid] + below[kid], 0).max(axis=1)
+    max_stack = int(need[0] + below[0])
+    # Depth-first (preorder) numbering keeps each subtree's nodes, and its leaves' packets,
+    # together in memory.
+    pre = np.zeros(n_wide, np.int64)
+    for li in range(len(levels)):
+        rows = slice(starts[li], starts[li + 1])
+        inn = inner_bfs[rows]
+        sz = np.where(inn, size[np.where(inn, kid_bfs[rows], 0)], 0)
+        first = pre[rows][:, None] + 1 + np.cumsum(sz, axis=1) - sz
+        pre[kid_bfs[rows][inn]] = first[inn]
+    order = np.argsort(pre)
+    slots = slots_bfs[order]
     used = slots >= 0
     safe = np.maximum(slots, 0)
-    is_inner_slot = used & (inner[safe] if b.n else False)
+    is_inner_slot = inner_bfs[order]
     is_leaf_slot = used & ~is_inner_slot
-    # Inner slots point at the wide node made from them: wide ids follow the same order.
-    child[is_inner_slot] = 1 + np.arange(int(is_inner_slot.sum()), dtype=np.int32)
+    child[is_inner_slot] = pre[kid_bfs[order][is_inner_slot]]
 
     leaf_bin = slots[is_leaf_slot]
     leaf_begin = b.begin[leaf_bin] if b.n else np.zeros(0, np.int64)
@@ -379,17 +495,6 @@ def _layout(b: _Binary, levels: list[np.ndarray], tris: np.ndarray, num_triangle
             nodes[:, 2 * axis + 1, :] = np.where(used, b.hi[safe, axis], -np.inf)
     nodes[:, 6, :] = child.view(np.float32)
 
-    # Largest stack a root-to-leaf path can push: each node pushes at most (children - 1).
-    # Children have larger ids than their parents (breadth-first), so levels are swept deepest first.
-    need = np.maximum(used.sum(axis=1) - 1, 0).astype(np.int64)
-    below = np.zeros(n_wide, np.int64)
-    starts = np.cumsum([0] + [len(L) for L in levels])
-    for li in range(len(levels) - 1, -1, -1):
-        rows = slice(starts[li], starts[li + 1])
-        kid = np.where(is_inner_slot[rows], child[rows], 0)
-        below[rows] = np.where(is_inner_slot[rows], need[kid] + below[kid], 0).max(axis=1)
-    max_stack = int(need[0] + below[0])
-
     # SAH cost relative to the root box.
     root_area = float(_half_area(b.lo[0], b.hi[0])) if b.n else 0.0
     if root_area > 0.0:
@@ -427,7 +532,7 @@ def build(triangles: np.ndarray, analytic: np.ndarray | None = None) -> BVH:
         scene_box = np.zeros((2, 3), np.float32)
 
     binary = _build_binary(prim_lo, prim_hi, valid_ids, nt, scene_box)
-    levels = _collapse(binary)
+    levels = _collapse(binary, nt)
     nodes, packets, tri_loc, analytic_ids, n_leaves, max_stack, sah = _layout(binary, levels, tris, nt)
     if max_stack > STACK_SIZE:
         raise ValueError(f"BVH needs a traversal stack of {max_stack} entries, more than BVH_STACK_SIZE {STACK_SIZE}")

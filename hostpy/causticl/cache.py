@@ -66,9 +66,14 @@ def load_binary(key: str) -> bytes | None:
 
 
 def store_binary(key: str, binary: bytes) -> None:
+    """Best effort: a cache that cannot be written (read-only, full, not a folder) costs a
+    rebuild next time, never the render."""
     folder = programs_dir() / key[:2]
-    folder.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-")
+    try:
+        folder.mkdir(parents=True, exist_ok=True)
+        fd, tmp = tempfile.mkstemp(dir=folder, prefix=".tmp-")
+    except OSError:
+        return
     try:
         with os.fdopen(fd, "wb") as f:
             f.write(_MAGIC + hashlib.sha256(binary).digest() + binary)
@@ -82,23 +87,30 @@ def store_binary(key: str, binary: bytes) -> None:
 
 def _tree_size(path: Path) -> tuple[int, int]:
     files = size = 0
-    if path.exists():
+    if path.is_dir():
         for p in path.rglob("*"):
-            if p.is_file():
-                files += 1
-                size += p.stat().st_size
+            try:
+                if p.is_file():
+                    size += p.stat().st_size
+                    files += 1
+            except OSError:  # removed meanwhile (a render renaming its temp file into place)
+                pass
     return files, size
 
 
 def info() -> dict:
-    nprog = len(list(programs_dir().rglob("*.bin"))) if programs_dir().exists() else 0
+    """What clear() would remove: the program entries and causticl's PoCL folder. `pocl_in_use`
+    is where this process's PoCL keeps its kernels; when the user pointed POCL_CACHE_DIR
+    elsewhere, that folder is theirs and neither counted nor cleared."""
+    nprog = len(list(programs_dir().rglob("*.bin"))) if programs_dir().is_dir() else 0
     _, psize = _tree_size(programs_dir())
     pfiles, pocl_size = _tree_size(pocl_dir())
     return {
         "path": str(cache_root()),
         "programs": nprog,
         "program_bytes": psize,
-        "pocl_path": os.environ.get("POCL_CACHE_DIR", str(pocl_dir())),
+        "pocl_path": str(pocl_dir()),
+        "pocl_in_use": os.environ.get("POCL_CACHE_DIR", str(pocl_dir())),
         "pocl_files": pfiles,
         "pocl_bytes": pocl_size,
         "total_bytes": psize + pocl_size,

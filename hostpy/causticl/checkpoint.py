@@ -7,6 +7,7 @@ from __future__ import annotations
 import json
 import os
 import tempfile
+import zipfile
 from pathlib import Path
 
 import numpy as np
@@ -34,7 +35,7 @@ def save(path: Path, film, integrator_state: dict, identity: dict, elapsed_s: fl
         with os.fdopen(fd, "wb") as f:
             np.savez(f, meta=np.frombuffer(json.dumps(meta).encode(), dtype=np.uint8), **arrays)
         os.replace(tmp, path)
-    except OSError:
+    except BaseException:  # also Ctrl-C while writing: no half-written temp file is left behind
         if os.path.exists(tmp):
             os.unlink(tmp)
         raise
@@ -47,8 +48,10 @@ def load(path: Path, identity: dict) -> tuple[dict, dict, float]:
             meta = json.loads(bytes(z["meta"]).decode())
             film = {k[5:]: z[k] for k in z.files if k.startswith("film_")}
             integ = {k[6:]: z[k] for k in z.files if k.startswith("integ_")}
-    except (OSError, ValueError, KeyError) as exc:
+    except (OSError, ValueError, KeyError, EOFError, zipfile.BadZipFile) as exc:  # truncated or not a checkpoint
         raise InputError(f"--resume: {path} is not a readable causticl checkpoint ({exc})") from exc
+    if not isinstance(meta, dict) or not isinstance(meta.get("identity"), dict) or not all(k in meta for k in ("spp", "nonfinite", "elapsed_s")):
+        raise InputError(f"--resume: {path} is not a readable causticl checkpoint (its description is incomplete)")
     if meta.get("format") != FORMAT:
         raise InputError(f"--resume: {path} has format {meta.get('format')!r}, expected {FORMAT!r}")
     for k in IDENTITY_KEYS:

@@ -6,11 +6,12 @@ from __future__ import annotations
 import argparse
 import importlib
 import json
+import math
 import signal
 import sys
 from pathlib import Path
 
-from .errors import CausticlError, InputError
+from .errors import CausticlError, DeviceError, InputError
 
 EXIT_INTERRUPTED = 130
 # Modules that add subcommands of their own: each has register(subparsers), whose parsers set
@@ -87,7 +88,15 @@ def _load(args):
         kw["width"] = args.width
     if getattr(args, "height", None):
         kw["height"] = args.height
-    return load_scene(args.scene, **kw, **_parse_sets(getattr(args, "set", None)))
+    return load_scene(args.scene, allow_outside_paths=getattr(args, "allow_outside_paths", False), **kw, **_parse_sets(getattr(args, "set", None)))
+
+
+def add_allow_outside_paths(parser) -> None:
+    parser.add_argument(
+        "--allow-outside-paths",
+        action="store_true",
+        help="let the scene refer to files outside its folder (absolute paths, or .. leading out of it)",
+    )
 
 
 def cmd_render(args) -> int:
@@ -106,6 +115,8 @@ def cmd_render(args) -> int:
     from .checkpoint import checkpoint_path
 
     ckpt = checkpoint_path(out)
+    if args.checkpoint is not None and not (args.checkpoint >= 0 and math.isfinite(args.checkpoint)):
+        raise InputError(f"--checkpoint {args.checkpoint}: expected a number of seconds, 0 or more (0: after every pass)")
     if args.resume and not ckpt.exists():
         raise InputError(f"--resume: no checkpoint {ckpt} (render with --checkpoint SECONDS first)")
     result = _render.render(
@@ -120,7 +131,7 @@ def cmd_render(args) -> int:
         caustics_layer=args.caustics,
         walk_fp64=args.fp64,
         verbose=args.verbose,
-        checkpoint=(ckpt, args.checkpoint) if args.checkpoint else None,
+        checkpoint=(ckpt, args.checkpoint) if args.checkpoint is not None else None,
         resume=ckpt if args.resume else None,
         split_devices=args.split_devices,
     )
@@ -133,7 +144,7 @@ def cmd_render(args) -> int:
         write_image(stem.with_name(stem.stem + "_caustics" + stem.suffix), result.caustic, exposure=args.exposure)
     if args.stats:
         _write_json(args.stats, result.stats)
-    if args.checkpoint and not result.interrupted and ckpt.exists():
+    if (args.checkpoint is not None or args.resume) and not result.interrupted and ckpt.exists():
         ckpt.unlink()  # the finished image supersedes it
     if not args.quiet:
         s = result.stats
@@ -153,6 +164,8 @@ def cmd_cache(args) -> int:
         print(f"programs:  {info['programs']} ({info['program_bytes'] / 2**20:.1f} MiB)")
         print(f"pocl:      {info['pocl_path']} ({info['pocl_files']} files, {info['pocl_bytes'] / 2**20:.1f} MiB)")
         print(f"total:     {info['total_bytes'] / 2**20:.1f} MiB")
+        if info["pocl_in_use"] != info["pocl_path"]:
+            print(f"note:      PoCL uses POCL_CACHE_DIR={info['pocl_in_use']} (yours: neither counted nor cleared)")
     else:
         freed = cache.clear()
         print(f"cleared {freed / 2**20:.1f} MiB")
@@ -200,6 +213,7 @@ def build_parser() -> argparse.ArgumentParser:
     r.add_argument("--fp64", action="store_true", help="float64 manifold walk (devices with cl_khr_fp64)")
     r.add_argument("--checkpoint", type=float, metavar="SECONDS", help="save the film every SECONDS (and on interruption) beside the output")
     r.add_argument("--resume", action="store_true", help="continue from the output's checkpoint")
+    add_allow_outside_paths(r)
     r.add_argument("--split-devices", type=int, metavar="N", help="split each selected CPU device into N sub-devices that render together")
     r.set_defaults(func=cmd_render)
 
@@ -240,6 +254,17 @@ def main(argv: list[str] | None = None) -> int:
     except KeyboardInterrupt:
         print("causticl: interrupted", file=sys.stderr)
         return EXIT_INTERRUPTED
+    except MemoryError:
+        print("causticl: error: out of host memory", file=sys.stderr)
+        return DeviceError.exit_code
+    except Exception as exc:
+        # A driver failure the layers below did not translate (an allocation or a launch that
+        # fails mid-render): a device failure, exit 3, one line, not a traceback.
+        if type(exc).__module__.split(".")[0] != "pyopencl":
+            raise
+        detail = " ".join(str(exc).split())
+        print(f"causticl: error: OpenCL: {type(exc).__name__}: {detail}", file=sys.stderr)
+        return DeviceError.exit_code
 
 
 if __name__ == "__main__":

@@ -3,7 +3,9 @@
 from __future__ import annotations
 
 import math
+import signal
 import sys
+import threading
 import time as _time
 from dataclasses import dataclass, field
 
@@ -15,6 +17,7 @@ from .device import select_devices
 from .errors import InputError
 from .features import FeatureSet, derive_features
 from .film import Film, relmse, rmse
+from .scene import loader
 from .scene.model import Scene
 
 # Samples (pixels x spp) in a full-size pass: about a quarter second of path tracing on two CPU
@@ -27,7 +30,9 @@ DEFAULT_SPP = 16
 # Error-vs-time samples (design 6): one after the first pass, then each time the elapsed time
 # has doubled, and one at the end.
 PROGRESS_GROWTH = 2.0
-MAX_SPP = 1 << 24  # far beyond any render; guards integer sample offsets
+# Tile size under a time budget: a tenth of a second or so of the slowest method on two cores.
+TIME_TILE_PIXELS = 1 << 13
+MAX_SPP = loader.MAX_SPP  # far beyond any render; guards integer sample offsets
 
 
 def integrator_class(method: str, features):
@@ -94,6 +99,7 @@ class Session:
     integrator: object
     extra_plan: list
     ctx: object = None
+    prime_s: float = 0.0  # first launch of every kernel (the driver's native code generation)
 
     @property
     def device_bytes(self) -> int:
@@ -139,15 +145,20 @@ def open_session(
         scene, method, dev, ctx, caustics_layer=caustics_layer, walk_fp64=walk_fp64, temporal=temporal, extra_defines=extra_defines
     )
     host = scenegpu.host_scene(scene, features, frame=frame, normalmap_cache=normalmap_cache)
-    devscene = scenegpu.upload(host, features, ctx, dev)
     extra_plan = cls.pass_plan(scene, features)
+    # Before anything is allocated on the device (the BVH build included): the scene and pass
+    # buffers; then once more with the BVH's actual size.
+    scenegpu.check_plan(scenegpu.scene_buffer_plan(host, features), dev, extra_plan)
+    devscene = scenegpu.upload(host, features, ctx, dev)
     scenegpu.check_plan(devscene.plan, dev, extra_plan)
     if verbose:
         log("features: " + " ".join(features.names))
         for name, nbytes in devscene.plan + extra_plan:
             log(f"  buffer {name:<24} {nbytes:>12} bytes")
     integ = cls(ctx, queue, built, devscene, features, scene)
-    return Session(scene, method, dev, features, built, devscene, integ, extra_plan, ctx)
+    tp = _time.perf_counter()
+    integ.prime()
+    return Session(scene, method, dev, features, built, devscene, integ, extra_plan, ctx, _time.perf_counter() - tp)
 
 
 def next_frame(sess: Session, scene: Scene, *, frame: int, normalmap_cache: dict | None = None) -> None:
@@ -161,6 +172,16 @@ def next_frame(sess: Session, scene: Scene, *, frame: int, normalmap_cache: dict
     sess.devscene = scenegpu.upload(host, features, sess.ctx, sess.device)
     sess.scene = scene
     sess.integrator.new_frame(scene, sess.devscene)
+
+
+def check_budget(spp, time, seed) -> None:
+    """Refuses sample budgets, time budgets and seeds the passes cannot honour, before any build."""
+    if spp is not None and (isinstance(spp, bool) or not isinstance(spp, (int, np.integer)) or not 1 <= spp <= MAX_SPP):
+        raise InputError(f"--spp: {spp} is outside 1..{MAX_SPP} (the limit on samples per pixel)")
+    if time is not None and not (isinstance(time, (int, float, np.number)) and time > 0 and math.isfinite(time)):
+        raise InputError(f"--time: {time} is not a positive number of seconds")
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed <= loader.UINT32_MAX):
+        raise InputError(f"--seed: {seed} is outside 0..{loader.UINT32_MAX} (the kernels' 32-bit seed)")
 
 
 def render(
@@ -189,10 +210,7 @@ def render(
     if spp is None and time is None:
         spp = scene.render.spp or DEFAULT_SPP
         time = scene.render.time
-    if spp is not None and not (1 <= spp <= MAX_SPP):
-        raise InputError(f"--spp: {spp} is outside 1..{MAX_SPP}")
-    if time is not None and not (time > 0 and math.isfinite(time)):
-        raise InputError(f"--time: {time} is not a positive number of seconds")
+    check_budget(spp, time, seed)
     ref = load_reference(reference, scene.width, scene.height)
     devices = [device] if hasattr(device, "cl_device") else select_devices(device, split_devices)
     kw = dict(caustics_layer=caustics_layer, walk_fp64=walk_fp64, progress=progress, verbose=verbose)
@@ -203,6 +221,39 @@ def render(
         return run_passes(group.sessions[0], spp=spp, time=time, seed=seed, reference=ref, progress=progress, checkpoint=checkpoint, resume=resume, group=group)
     sess = open_session(scene, method, devices[0], log=log, **kw)
     return run_passes(sess, spp=spp, time=time, seed=seed, reference=ref, progress=progress, checkpoint=checkpoint, resume=resume)
+
+
+class StopRequest:
+    """SIGINT and SIGTERM while passes run: the first asks the loop to stop once the pass in
+    flight has ended, so that the film, the stats and any checkpoint hold whole passes only (a
+    checkpoint written mid-pass would make --resume count part of a pass twice); a second one
+    stops at once. Only signals that already interrupt Python code (Ctrl-C's default handler,
+    the CLI's SIGTERM handler) are deferred; ignored or process-killing ones are left alone, and
+    outside the main thread nothing changes."""
+
+    def __init__(self):
+        self.requested = False
+        self._saved: dict = {}
+
+    def _handler(self, signum, frame):
+        if self.requested:
+            raise KeyboardInterrupt
+        self.requested = True
+
+    def __enter__(self) -> "StopRequest":
+        if threading.current_thread() is threading.main_thread():
+            for sig in (signal.SIGINT, signal.SIGTERM):
+                old = signal.getsignal(sig)
+                if callable(old):
+                    self._saved[sig] = old
+                    signal.signal(sig, self._handler)
+        return self
+
+    def __exit__(self, *exc) -> bool:
+        for sig, old in self._saved.items():
+            signal.signal(sig, old)
+        self._saved.clear()
+        return False
 
 
 def identity(sess: "Session", seed: int) -> dict:
@@ -232,12 +283,16 @@ def run_passes(
     method = sess.method
     film = film or Film(scene.width, scene.height, features.has("CAUSTICS_LAYER"))
     npix = scene.width * scene.height
-    tiles = integ.tiles()
+    # Under a time budget the passes are cut into smaller tiles, so that a slow method can stop
+    # within a tile of the budget instead of finishing a pass far past it.
+    tiles = integ.tiles(TIME_TILE_PIXELS if time is not None else None)
     elapsed_before = 0.0
     if resume is not None:
         from . import checkpoint as ckpt
 
         film_state, integ_state, elapsed_before = ckpt.load(resume, identity(sess, seed))
+        if spp is not None and int(film_state["spp"]) > spp:
+            raise InputError(f"--resume: {resume} already holds {film_state['spp']} spp, more than the {spp} asked for")
         film.load_state(film_state)
         integ.load_state(integ_state)
     last_save = _time.perf_counter()
@@ -254,9 +309,24 @@ def run_passes(
     next_sample_t = 0.0
     spp_start = film.spp
     per_spp = 0.0
+    in_pass = torn = False
+    partial_tiles = 0
+    stop = StopRequest()
+
+    def past_budget() -> bool:
+        nonlocal next_sample_t
+        el = _time.perf_counter() - t0
+        if ref is not None and el >= next_sample_t:
+            samples.append({"time_s": el, "spp": film.spp, "rmse": rmse(film.image(), ref)})
+            next_sample_t = el * PROGRESS_GROWTH
+        return el >= time
     try:
+        stop.__enter__()
         while True:
             elapsed = _time.perf_counter() - t0
+            if stop.requested:
+                interrupted = True
+                break
             if spp is not None and film.spp >= spp:
                 break
             if time is not None and elapsed >= time:
@@ -268,10 +338,18 @@ def run_passes(
                 # Under a time budget only: do not start a pass that cannot end in time.
                 n = max(1, min(n, int((time - elapsed) / max(per_spp, 1e-9))))
             tp = _time.perf_counter()
+            in_pass = True
             if group is not None:
                 group.run_pass(film, film.spp, n, seed)
+                done_tiles = len(tiles)
             else:
-                integ.run_pass(film, tiles, film.spp, n, seed)
+                done_tiles = integ.run_pass(film, tiles, film.spp, n, seed, until=past_budget if time is not None else None)
+            in_pass = False
+            if done_tiles < len(tiles):
+                # The budget ran out inside the pass: the tiles done keep their samples (the film
+                # normalises per pixel); spp counts whole passes.
+                partial_tiles = done_tiles
+                break
             film.spp += n
             dt = _time.perf_counter() - tp
             elapsed = _time.perf_counter() - t0
@@ -290,9 +368,12 @@ def run_passes(
                 bar.set_postfix_str(f"{film.spp} spp, {film.spp * npix / max(elapsed, 1e-9) / 1e6:.2f} Msamples/s")
                 bar.refresh()
     except KeyboardInterrupt:
-        interrupted = True
+        # A second signal: the pass in flight may have reached part of the film only.
+        interrupted, torn = True, in_pass
+    finally:
+        stop.__exit__()
     render_s = _time.perf_counter() - t0
-    if checkpoint is not None and interrupted:
+    if checkpoint is not None and interrupted and not torn:
         save_checkpoint(render_s)
     if bar is not None:
         bar.close()
@@ -306,7 +387,7 @@ def run_passes(
         "seed": seed,
         "device": dev.stats_info(),
         "time_s": render_s,
-        "build_s": built.build_s,
+        "build_s": built.build_s + sess.prime_s,
         "cache_hit": built.cache_hit,
         "features": features.names,
         "device_bytes": sum(x.device_bytes for x in group.sessions) if group is not None else sess.device_bytes,
@@ -315,6 +396,10 @@ def run_passes(
         "version": __version__,
         "interrupted": interrupted,
     }
+    if partial_tiles:
+        stats["partial_pass_tiles"] = partial_tiles  # tiles of the last, unfinished pass
+    if torn:
+        stats["torn_pass"] = True  # stopped inside a pass: the last pass reached part of the film
     if group is not None:
         from .integrators.sms import merged_method_stats
 
@@ -324,10 +409,11 @@ def run_passes(
         stats.update(integ.method_stats())
     if ref is not None:
         final = {"time_s": render_s, "spp": film.spp, "rmse": rmse(image, ref)}
-        if not samples or samples[-1]["spp"] != film.spp:
-            samples.append(final)
-        else:
+        # The curve ends at the final image: a sample taken right at the end is replaced by it.
+        if samples and samples[-1]["spp"] == film.spp and render_s - samples[-1]["time_s"] < 1e-3:
             samples[-1] = final
+        else:
+            samples.append(final)
         stats["error"] = {"rmse": final["rmse"], "relmse": relmse(image, ref)}
         stats["progress"] = samples
     return RenderResult(image, stats, film.caustic_image(), interrupted, film)

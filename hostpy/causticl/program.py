@@ -54,6 +54,9 @@ def device_defines(device: Device) -> dict[str, int]:
         d["CAUSTICL_POCL"] = 1
     if device.has_fp64:
         d["CAUSTICL_HAS_FP64"] = 1
+    from .bvh import device_defines as traversal_defines
+
+    d.update(traversal_defines(device))
     return d
 
 

@@ -14,12 +14,13 @@ import numpy as np
 import pyopencl as cl
 
 from . import bvh, structs
-from .errors import DeviceError
+from .errors import DeviceError, InputError
 from .features import FeatureSet
 from .scene.model import Scene, Shape
 
-# (C parameter type, argument name, field of SceneData it fills, feature switch or None)
-SCENE_BUFFERS: list[tuple[str, str, str, str | None]] = [
+# (C parameter type, argument name, field of SceneData it fills, the feature switch it needs: None
+# for always, a name, or a tuple of names all needed)
+SCENE_BUFFERS: list[tuple[str, str, str, str | tuple[str, ...] | None]] = [
     ("__global const ShapeInfo*", "shapes", "surf.shapes", None),
     ("__global const AnalyticPrim*", "analytic", "surf.analytic", None),
     ("__global const int4*", "tri_vidx", "surf.tri_vidx", "HAS_TRIANGLES"),
@@ -33,7 +34,8 @@ SCENE_BUFFERS: list[tuple[str, str, str, str | None]] = [
     ("__global const float4*", "tex_texels", "tex.texels", "HAS_TEXTURES"),
     ("__global const NormalMapInfo*", "nm_infos", "nm_infos", "HAS_NORMALMAP"),
     ("__global const float4*", "nm_texels", "nm_texels", "HAS_NORMALMAP"),
-    ("__global const float4*", "nm_moments", "nm_moments", "HAS_NORMALMAP"),
+    # slope moments feed only the two-stage walk's LEAN sampling (kernels/sms_core.h)
+    ("__global const float4*", "nm_moments", "nm_moments", ("HAS_NORMALMAP", "SMS")),
     ("__global const Light*", "lights", "lights", None),
     ("__global const CameraParams*", "camera", "cam", None),
     ("__global const SceneConsts*", "consts", "consts", None),
@@ -45,8 +47,15 @@ _LIGHT_KIND = {"area": 0, "point": 1, "directional": 2, "constant": 3}
 _TEX_KIND = {"bitmap": 0, "checker": 1, "tiles": 2}
 
 
+def buffer_needed(feat, features: FeatureSet) -> bool:
+    """Whether a SCENE_BUFFERS row's switch (None, a name or a tuple of names) is on."""
+    if feat is None:
+        return True
+    return all(features.has(f) for f in ((feat,) if isinstance(feat, str) else feat))
+
+
 def scene_args_header(features: FeatureSet) -> str:
-    rows = [r for r in SCENE_BUFFERS if r[3] is None or features.has(r[3])]
+    rows = [r for r in SCENE_BUFFERS if buffer_needed(r[3], features)]
     params = ", ".join(f"{ctype} {name}" for ctype, name, _, _ in rows)
     init = " ".join(f"sc.{path} = {name};" for _, name, path, _ in rows)
     return (
@@ -152,6 +161,29 @@ class HostScene:
     warnings: list[str] = field(default_factory=list)
 
 
+def srgb_decode(x: np.ndarray) -> np.ndarray:
+    """sRGB-encoded values in [0, 1] -> linear (the inverse of imageio.srgb_encode)."""
+    x = np.clip(x, 0.0, 1.0)
+    return np.where(x <= 0.04045, x / 12.92, ((x + 0.055) / 1.055) ** 2.4)
+
+
+def bitmap_texels(t) -> np.ndarray:
+    """(H, W, 3) linear float32 texels of a bitmap texture: its `data`, else its file (sRGB
+    decoded unless raw), read here, once per upload."""
+    if t.data is not None:
+        return np.asarray(t.data, dtype=np.float32)
+    if not t.filename:
+        raise InputError("a bitmap texture has neither data nor a file name")
+    from .imageio import read_image
+
+    rgb = read_image(t.filename).astype(np.float64)
+    if not t.raw:
+        rgb = srgb_decode(rgb)
+    if not np.all((rgb >= 0.0) & (rgb <= 1.0)):  # NaN included
+        raise InputError(f"texture {t.filename}: a reflectance texture's values must lie within 0..1 (found {np.nanmin(rgb):g}..{np.nanmax(rgb):g} or non-finite values)")
+    return rgb.astype(np.float32)
+
+
 def _texture_arrays(scene: Scene) -> tuple[np.ndarray, np.ndarray, dict[int, int]]:
     infos, texels, index = [], [], {}
     offset = 0
@@ -167,7 +199,7 @@ def _texture_arrays(scene: Scene) -> tuple[np.ndarray, np.ndarray, dict[int, int
         rec["tiles"], rec["grout"] = t.tiles, t.grout
         rec["nearest"] = 1 if t.filter == "nearest" else 0
         if t.kind == "bitmap":
-            data = np.asarray(t.data, dtype=np.float32)
+            data = bitmap_texels(t)
             h, w = data.shape[:2]
             px = np.zeros((h * w, 4), np.float32)
             px[:, :3] = data.reshape(h * w, -1)[:, :3]
@@ -321,12 +353,17 @@ def host_scene(scene: Scene, features: FeatureSet, frame: int = 0, normalmap_cac
     arrays["analytic"] = np.array(analytic, dtype=structs.DTYPES["AnalyticPrim"]) if analytic else structs.zeros("AnalyticPrim", 1)
     triangles = np.concatenate(tri_pos) if tri_pos else np.zeros((0, 3, 3))
     if features.has("HAS_TRIANGLES"):
-        arrays["tri_vidx"] = np.concatenate(tri_idx)
-        arrays["vert_pos"] = np.concatenate([np.c_[a, np.zeros(len(a))] for a in vpos]).astype(np.float32)
-        arrays["vert_n"] = np.concatenate([np.c_[a, np.zeros(len(a))] for a in vn]).astype(np.float32)
-        arrays["vert_uv"] = np.concatenate(vuv).astype(np.float32)
-        arrays["shape_tris"] = np.concatenate(shape_tris)
-        arrays["shape_tri_cdf"] = np.concatenate(shape_cdf)
+        # The switch without meshes (bench/specialization.py's everything-enabled program) gets
+        # empty arrays: upload() turns them into one-element placeholders.
+        def cat(parts, empty_shape, dtype):
+            return np.concatenate(parts).astype(dtype) if parts else np.zeros(empty_shape, dtype)
+
+        arrays["tri_vidx"] = cat(tri_idx, (0, 4), np.int32)
+        arrays["vert_pos"] = cat([np.c_[a, np.zeros(len(a))] for a in vpos], (0, 4), np.float32)
+        arrays["vert_n"] = cat([np.c_[a, np.zeros(len(a))] for a in vn], (0, 4), np.float32)
+        arrays["vert_uv"] = cat(vuv, (0, 2), np.float32)
+        arrays["shape_tris"] = cat(shape_tris, (0,), np.int32)
+        arrays["shape_tri_cdf"] = cat(shape_cdf, (0,), np.float32)
     tex_index: dict[int, int] = {}
     if features.has("HAS_TEXTURES"):
         arrays["tex_infos"], arrays["tex_texels"], tex_index = _texture_arrays(scene)
@@ -386,19 +423,33 @@ class DeviceScene:
         return sum(b for _, b in self.plan)
 
 
+def scene_buffer_plan(host: HostScene, features: FeatureSet) -> list[tuple[str, int]]:
+    """The scene buffers' sizes, known before the BVH is built (one element for an empty one)."""
+    plan = []
+    for _, name, _, feat in SCENE_BUFFERS:
+        if buffer_needed(feat, features):
+            a = host.arrays[name]
+            plan.append((name, int(max(a.nbytes, a.dtype.itemsize))))
+    return plan
+
+
 def memory_plan(host: HostScene, geometry, features: FeatureSet) -> list[tuple[str, int]]:
     plan = [("bvh", int(geometry.nbytes))]
     for _, name, _, feat in SCENE_BUFFERS:
-        if feat is None or features.has(feat):
+        if buffer_needed(feat, features):
             plan.append((name, int(host.arrays[name].nbytes)))
     return plan
+
+
+def device_memory_limits(device) -> tuple[int, int]:
+    """(global memory, largest single allocation) of the device, in bytes."""
+    return int(device.cl_device.global_mem_size), int(device.cl_device.max_mem_alloc_size)
 
 
 def check_plan(plan: list[tuple[str, int]], device, extra: list[tuple[str, int]] = ()) -> None:
     """Refuses a render whose buffers cannot fit, before anything is allocated."""
     total = sum(b for _, b in plan) + sum(b for _, b in extra)
-    limit_alloc = device.cl_device.max_mem_alloc_size
-    limit_total = device.cl_device.global_mem_size
+    limit_total, limit_alloc = device_memory_limits(device)
     for name, b in list(plan) + list(extra):
         if b > limit_alloc:
             raise DeviceError(
@@ -416,7 +467,7 @@ def upload(host: HostScene, features: FeatureSet, ctx: cl.Context, device, geome
     buffers: dict[str, cl.Buffer] = {}
     args: list = list(geometry.device_buffers(ctx))
     for _, name, _, feat in SCENE_BUFFERS:
-        if feat is None or features.has(feat):
+        if buffer_needed(feat, features):
             a = np.ascontiguousarray(host.arrays[name])
             if a.nbytes == 0:
                 a = np.zeros(1, dtype=a.dtype)

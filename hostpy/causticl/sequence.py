@@ -94,9 +94,11 @@ def render_sequence(
     progress: bool = True,
     on_frame=None,
     start: int = 0,
+    keep_stats: bool = True,
 ) -> list[dict]:
     """Renders frames start..start+frames-1; on_frame(frame, result) is called after each.
-    Returns the per-frame stats (the design's keys plus `frame`)."""
+    Returns the per-frame stats (the design's keys plus `frame`); keep_stats=False returns an
+    empty list instead, for sequences too long to hold every frame's stats (on_frame sees them)."""
     from . import engine
 
     if frames < 1:
@@ -107,6 +109,7 @@ def render_sequence(
     seed = scene.render.seed if seed is None else seed
     if spp is None and time is None:
         spp = scene.render.spp or engine.DEFAULT_SPP
+    engine.check_budget(spp, time, seed)
     bar = None
     if progress:
         from tqdm import tqdm
@@ -127,7 +130,8 @@ def render_sequence(
         result = engine.run_passes(sess, spp=spp, time=time, seed=frame_seed(seed, f), progress=False)
         result.stats["frame"] = f
         result.stats["temporal"] = use_temporal
-        stats_all.append(result.stats)
+        if keep_stats:
+            stats_all.append(result.stats)
         if on_frame is not None:
             on_frame(f, result)
         if bar is not None:
@@ -141,14 +145,18 @@ def render_sequence(
 
 
 def cmd_sequence(args) -> int:
-    from .cli import EXIT_INTERRUPTED, _parse_sets
+    from .cli import EXIT_INTERRUPTED, _load
     from .imageio import write_image
-    from .scene import load_scene
 
     if "%" not in args.output:
         raise InputError(f"-o {args.output}: a sequence needs a pattern with a frame number, e.g. out_%04d.exr")
-    kw = {k: v for k, v in (("width", args.width), ("height", args.height)) if v}
-    scene = load_scene(args.scene, **kw, **_parse_sets(args.set))
+    try:
+        args.output % 0
+    except (TypeError, ValueError) as e:
+        raise InputError(f"-o {args.output}: not a pattern with one frame number such as %04d ({e})") from None
+    scene = _load(args)
+    for w in scene.warnings:
+        print(f"causticl: warning: {w}", file=sys.stderr)
     stats_file = open(args.stats, "w") if args.stats else None
     interrupted = [False]
 
@@ -174,6 +182,7 @@ def cmd_sequence(args) -> int:
             progress=not args.quiet,
             on_frame=on_frame,
             start=args.start,
+            keep_stats=False,  # each frame's stats are written as they come
         )
     finally:
         if stats_file is not None:
@@ -201,4 +210,7 @@ def register(sub) -> None:
     p.add_argument("--stats", help="write one stats JSON object per frame (JSON lines)")
     p.add_argument("--set", action="append", metavar="KEY=VALUE")
     p.add_argument("--quiet", action="store_true")
+    from .cli import add_allow_outside_paths
+
+    add_allow_outside_paths(p)
     p.set_defaults(func=cmd_sequence)

@@ -23,10 +23,15 @@ class Tile:
     y: int
     w: int
     h: int
+    launch: int = 0  # work-items to launch when more than the tile's pixels (priming)
 
     @property
     def count(self) -> int:
         return self.w * self.h
+
+    @property
+    def global_size(self) -> int:
+        return global_size(max(self.count, self.launch))
 
     def vec(self) -> np.ndarray:
         return np.array([self.x, self.y, self.w, self.h], np.int32)
@@ -89,9 +94,21 @@ class PassIntegrator:
     def max_tile_pixels(self) -> int:
         return self.num_pixels
 
-    def tiles(self) -> list[Tile]:
-        """The single-device tiling: bands as large as a launch allows."""
-        return band_tiles(self.scene.width, self.scene.height, self.max_tile_pixels(), self.tile_align())
+    def tiles(self, max_pixels: int | None = None) -> list[Tile]:
+        """The single-device tiling: bands as large as a launch allows (or max_pixels)."""
+        cap = self.max_tile_pixels() if max_pixels is None else min(max_pixels, self.max_tile_pixels())
+        return band_tiles(self.scene.width, self.scene.height, cap, self.tile_align())
+
+    def prime(self) -> None:
+        """Launches every kernel once, over a full-size grid with one live work-item: PoCL
+        generates a kernel's native code at its first launch for each grid class (about a
+        second each), and this keeps that cost out of the timed render."""
+        tile = Tile(0, 0, 1, 1, launch=min(self.max_tile_pixels(), self.num_pixels))
+        self.prime_tile(tile)
+        self.queue.finish()
+
+    def prime_tile(self, tile: Tile) -> None:
+        self.enqueue_pt(tile, 0, 1, 0)
 
     def tile_align(self) -> int:
         return 1
@@ -108,7 +125,7 @@ class PassIntegrator:
     def enqueue_pt(self, tile: Tile, sample_offset: int, spp: int, seed: int, center_first: bool = False) -> None:
         self.pt_kernel(
             self.queue,
-            (global_size(tile.count),),
+            (tile.global_size,),
             (LOCAL_SIZE,),
             *self.devscene.args,
             *self.pass_args(tile, sample_offset, spp, seed, center_first),
@@ -129,10 +146,19 @@ class PassIntegrator:
             self.host_caustic[:count] if self.caustics else None,
         )
 
-    def run_pass(self, film: Film, tiles: list[Tile], sample_offset: int, spp: int, seed: int) -> None:
-        for tile in tiles:
-            self.enqueue_pt(tile, sample_offset, spp, seed)
-            self.read_pass(film, tile)
+    def run_pass(self, film: Film, tiles: list[Tile], sample_offset: int, spp: int, seed: int, until=None) -> int:
+        """Renders `spp` samples of every tile; returns how many tiles were done. `until`: a
+        function called after each tile, true when the rest of the pass must be left (a time
+        budget that a whole pass of a slow method would overrun)."""
+        for k, tile in enumerate(tiles):
+            self.render_tile(film, tile, sample_offset, spp, seed)
+            if until is not None and k + 1 < len(tiles) and until():
+                return k + 1
+        return len(tiles)
+
+    def render_tile(self, film: Film, tile: Tile, sample_offset: int, spp: int, seed: int) -> None:
+        self.enqueue_pt(tile, sample_offset, spp, seed)
+        self.read_pass(film, tile)
 
     def method_stats(self) -> dict:
         return {}

@@ -105,6 +105,17 @@ class ReuseIntegrator(SMSIntegrator):
     def tile_align(self) -> int:
         return int(self.scene.reuse.size)
 
+    def prime_tile(self, tile) -> None:
+        # Phase 1 over one pixel, then phase 2 on its records; the frame's own phase 1 follows
+        # at the first pass, from an empty pool.
+        self.record_phase(0, [tile])
+        super().prime_tile(tile)
+        self.host_counts[:] = 0
+        self.host_offsets[:] = 0
+        self.phase1_totals[:] = 0
+        self.pool, self.pool_capacity, self.stored = None, 0, 0
+        self.frame_ready = False
+
     # ---- phase 1 ----
     def _record_tile(self, tile, seed: int) -> tuple[np.ndarray, np.ndarray]:
         count = tile.count
@@ -114,7 +125,7 @@ class ReuseIntegrator(SMSIntegrator):
         prev = self.previous_pool_args()
         args = [self.requests, np.int32(slots), self.config, np.float32(self.scene.reuse.dedup_threshold), *prev]
         args += [np.int32(self.scene.reuse.max_age), self.scratch, self.scratch_counts, self.stats_buf, tile.vec(), p1_seed]
-        self.record_kernel(self.queue, (global_size(count),), (LOCAL_SIZE,), *self.devscene.args, *args)
+        self.record_kernel(self.queue, (tile.global_size,), (LOCAL_SIZE,), *self.devscene.args, *args)
         cl.enqueue_copy(self.queue, self.host_scratch_counts[:count], self.scratch_counts)
         cl.enqueue_copy(self.queue, self.host_scratch[:count], self.scratch)
         cl.enqueue_copy(self.queue, self.host_stats[:count], self.stats_buf)
@@ -178,12 +189,12 @@ class ReuseIntegrator(SMSIntegrator):
         if self.caustics:
             args.append(self.out_caustic)
         args += [self.stats_buf, tile.vec(), np.uint32(seed)]
-        self.reuse_kernel(self.queue, (global_size(tile.count),), (LOCAL_SIZE,), *self.devscene.args, *args)
+        self.reuse_kernel(self.queue, (tile.global_size,), (LOCAL_SIZE,), *self.devscene.args, *args)
 
-    def run_pass(self, film, tiles, sample_offset, spp, seed):
+    def run_pass(self, film, tiles, sample_offset, spp, seed, until=None):
         if not self.frame_ready:
             self.record_phase(seed, tiles)
-        super().run_pass(film, tiles, sample_offset, spp, seed)
+        return super().run_pass(film, tiles, sample_offset, spp, seed, until)
 
     def _truncate(self, records: np.ndarray) -> np.ndarray:
         """Keeps the records that fit the fixed pool, pixel by pixel in order (counted)."""

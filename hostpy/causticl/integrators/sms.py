@@ -137,7 +137,7 @@ class SMSIntegrator(PassIntegrator):
         if self.caustics:
             args.append(self.out_caustic)
         args += [self.stats_buf, tile.vec(), np.uint32(seed)]
-        self.sms_kernel(self.queue, (global_size(tile.count),), (LOCAL_SIZE,), *self.devscene.args, *args)
+        self.sms_kernel(self.queue, (tile.global_size,), (LOCAL_SIZE,), *self.devscene.args, *args)
 
     def pt_extra_args(self) -> list:
         return [self.requests]
@@ -151,16 +151,21 @@ class SMSIntegrator(PassIntegrator):
         """The method's estimator launch after the path launch of `tile`."""
         self.enqueue_sms(tile, spp, seed)
 
-    def run_pass(self, film, tiles, sample_offset, spp, seed):
-        for tile in tiles:
-            done = 0
-            while done < spp:
-                n = min(SMS_MAX_SPP_PER_LAUNCH, spp - done)
-                self.enqueue_pt(tile, sample_offset + done, n, seed)
-                self.estimate(tile, n, seed)
-                self.read_pass(film, tile)
-                self.read_stats(tile.count)
-                done += n
+    def prime_tile(self, tile) -> None:
+        self.enqueue_pt(tile, 0, 1, 0)
+        self.estimate(tile, 1, 0)
+        self.queue.finish()
+        self.totals[:] = 0
+
+    def render_tile(self, film, tile, sample_offset, spp, seed):
+        done = 0
+        while done < spp:
+            n = min(SMS_MAX_SPP_PER_LAUNCH, spp - done)
+            self.enqueue_pt(tile, sample_offset + done, n, seed)
+            self.estimate(tile, n, seed)
+            self.read_pass(film, tile)
+            self.read_stats(tile.count)
+            done += n
 
     def method_stats(self) -> dict:
         return self.method_stats_from(self.totals, [self])

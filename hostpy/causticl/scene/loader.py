@@ -41,6 +41,9 @@ MAX_NEWTON_ITERATIONS = 1000
 MAX_PHASE1_SPP = 1024
 # Reuse range side in pixels (the paper: 2..8); every pixel gathers size^2 pixels' records.
 MAX_REUSE_SIZE = 64
+# Emitted radiance, intensity or irradiance above this is refused: the paper's lights are 1e5,
+# and float32 path weights (emission x BSDF x geometry / density) need the remaining headroom.
+MAX_EMISSION = 1e20
 # Scene coordinates (vertices, centres, radii, light and camera positions) above this magnitude
 # are refused: the kernels work in float32, whose squared lengths overflow near 1.8e19, and
 # ray offsets scaled to such magnitudes leave no precision for the geometry anyway.
@@ -55,6 +58,12 @@ MISSING_TEXTURE_MODES = ("error", "gray")
 MISSING_TEXTURE_GRAY = 0.5
 
 SCENE_SUFFIXES = (".toml", ".xml")
+
+
+def one_line(text: str) -> str:
+    """`text` with newlines and other unprintable characters escaped: messages quote what a
+    file holds (keys, values, names), and an error message must stay one line."""
+    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
 
 
 @dataclass
@@ -75,7 +84,7 @@ class LoadContext:
         return f"{self.file}:{line}" if line else str(self.file)
 
     def error(self, line: int | None, message: str) -> InputError:
-        return InputError(f"{self.where(line)}: {message}")
+        return InputError(one_line(f"{self.where(line)}: {message}"))
 
     def resolve(self, name: str, what: str, line: int | None) -> Path:
         """A file the scene refers to, relative to the scene's folder. Paths that leave the
@@ -87,13 +96,11 @@ class LoadContext:
         full = Path(os.path.normpath(p if p.is_absolute() else self.base_dir / p))
         base = Path(os.path.normpath(self.base_dir.absolute()))
         if not self.allow_outside_paths:
-            # Compared with symbolic links resolved: a link inside the folder that points out of
-            # it leaves the folder as surely as '..' does.
             try:
-                Path(os.path.realpath(full)).relative_to(os.path.realpath(base))
+                Path(os.path.normpath(full.absolute())).relative_to(base)
             except ValueError:
                 raise self.error(
-                    line, f"{what} '{name}' lies outside the scene's folder {base} (allow it with allow_outside_paths=True)"
+                    line, f"{what} '{name}' lies outside the scene's folder {base} (allow it with --allow-outside-paths, or allow_outside_paths=True in the API)"
                 ) from None
         return full
 
@@ -104,19 +111,21 @@ class LoadContext:
         return full
 
     def image_file(self, name: str, what: str, line: int | None) -> Path:
-        """An existing image file whose header is readable and whose size is within
-        MAX_IMAGE_SIDE (checked from the header, before any pixel is read)."""
+        """An existing image file, its size within MAX_IMAGE_SIDE (see check_image)."""
         full = self.existing_file(name, what, line)
         self.check_image(full, name, what, line)
         return full
 
     def check_image(self, full: Path, name: str, what: str, line: int | None) -> None:
+        """Refuses an image whose header claims more than MAX_IMAGE_SIDE pixels per side, before
+        any pixel is read. A file without a readable header is left to the reader of its
+        pixels, which reports it when the scene is rendered."""
         import OpenImageIO as oiio
 
         inp = oiio.ImageInput.open(str(full))
         if inp is None:
-            detail = " ".join(str(oiio.geterror()).split()) or "not an image"
-            raise self.error(line, f"{what} '{name}': cannot read image ({detail})")
+            oiio.geterror()  # clears OIIO's error state for the later reader
+            return
         try:
             spec = inp.spec()
             w, h = int(spec.width), int(spec.height)
@@ -168,24 +177,24 @@ def _is_pow2(n: int) -> bool:
 # key -> (predicate on the converted value, what is required); None values skip the check.
 _CHECKS = {
     "render.method": (lambda v: v in METHODS, f"one of {', '.join(METHODS)}"),
-    "render.spp": (lambda v: 1 <= v <= MAX_SPP, f"between 1 and the limit of {MAX_SPP}"),
+    "render.spp": (lambda v: 1 <= v <= MAX_SPP, f"a positive integer up to the limit of {MAX_SPP}"),
     "render.time": (lambda v: v > 0 and math.isfinite(v), "a positive number of seconds"),
-    "render.max_depth": (lambda v: 1 <= v <= MAX_PATH_DEPTH, f"between 1 and the limit of {MAX_PATH_DEPTH}"),
-    "render.rr_depth": (lambda v: 1 <= v <= MAX_PATH_DEPTH, f"between 1 and the limit of {MAX_PATH_DEPTH}"),
-    "render.seed": (lambda v: 0 <= v <= UINT32_MAX, f"between 0 and {UINT32_MAX}"),
-    "sms.trials": (lambda v: 1 <= v <= MAX_TRIALS, f"between 1 and the limit of {MAX_TRIALS}"),
-    "sms.max_trials": (lambda v: 1 <= v <= INT32_MAX, f"between 1 and {INT32_MAX}"),
-    "sms.max_iterations": (lambda v: 1 <= v <= MAX_NEWTON_ITERATIONS, f"between 1 and the limit of {MAX_NEWTON_ITERATIONS}"),
+    "render.max_depth": (lambda v: 1 <= v <= MAX_PATH_DEPTH, f"at least 1 and at most the limit of {MAX_PATH_DEPTH}"),
+    "render.rr_depth": (lambda v: 1 <= v <= MAX_PATH_DEPTH, f"at least 1 and at most the limit of {MAX_PATH_DEPTH}"),
+    "render.seed": (lambda v: 0 <= v <= UINT32_MAX, f"non-negative and at most {UINT32_MAX}"),
+    "sms.trials": (lambda v: 1 <= v <= MAX_TRIALS, f"a positive integer up to the limit of {MAX_TRIALS}"),
+    "sms.max_trials": (lambda v: 1 <= v <= INT32_MAX, f"a positive integer up to {INT32_MAX}"),
+    "sms.max_iterations": (lambda v: 1 <= v <= MAX_NEWTON_ITERATIONS, f"a positive integer up to the limit of {MAX_NEWTON_ITERATIONS}"),
     "sms.solver_threshold": (lambda v: v > 0 and math.isfinite(v), "a positive number"),
     "sms.uniqueness_threshold": (lambda v: v > 0 and math.isfinite(v), "a positive number"),
     "sms.constraint": (lambda v: v in CONSTRAINTS, f"one of {', '.join(CONSTRAINTS)}"),
     "sms.max_chain": (lambda v: 1 <= v <= INT32_MAX, "a positive integer"),
-    "reuse.phase1_spp": (lambda v: 1 <= v <= MAX_PHASE1_SPP, f"between 1 and the limit of {MAX_PHASE1_SPP}"),
+    "reuse.phase1_spp": (lambda v: 1 <= v <= MAX_PHASE1_SPP, f"a positive integer up to the limit of {MAX_PHASE1_SPP}"),
     "reuse.size": (lambda v: _is_pow2(v) and v <= MAX_REUSE_SIZE, f"a power of two up to the limit of {MAX_REUSE_SIZE}"),
-    "reuse.trials": (lambda v: 1 <= v <= MAX_TRIALS, f"between 1 and the limit of {MAX_TRIALS}"),
+    "reuse.trials": (lambda v: 1 <= v <= MAX_TRIALS, f"a positive integer up to the limit of {MAX_TRIALS}"),
     "reuse.dedup_threshold": (lambda v: v > 0 and math.isfinite(v), "a positive number"),
-    "reuse.max_age": (lambda v: 0 <= v <= INT32_MAX, f"between 0 and {INT32_MAX}"),
-    "reuse.max_iterations": (lambda v: 1 <= v <= MAX_NEWTON_ITERATIONS, f"between 1 and the limit of {MAX_NEWTON_ITERATIONS}"),
+    "reuse.max_age": (lambda v: 0 <= v <= INT32_MAX, f"non-negative and at most {INT32_MAX}"),
+    "reuse.max_iterations": (lambda v: 1 <= v <= MAX_NEWTON_ITERATIONS, f"a positive integer up to the limit of {MAX_NEWTON_ITERATIONS}"),
     "camera.fov": (lambda v: 0 < v < 180, "between 0 and 180 degrees"),
     "camera.fov_axis": (lambda v: v in FOV_AXES, f"one of {', '.join(FOV_AXES)}"),
     "camera.near_clip": (lambda v: v > 0 and math.isfinite(v), "a positive number"),
@@ -332,6 +341,38 @@ def _check_magnitude(where: str, what: str, values) -> None:
         raise InputError(f"{where}: {what} has the value {v:g}, beyond the limit of {MAX_COORDINATE:g} on coordinates and sizes")
 
 
+def _check_albedo(where: str, what: str, color) -> None:
+    c = np.asarray(color, dtype=np.float64)
+    if not np.all((c >= 0.0) & (c <= 1.0)):
+        raise InputError(
+            f"{where}: {what} {np.round(c, 6).tolist()} must lie within 0..1 (a surface cannot reflect or transmit more light than reaches it)"
+        )
+
+
+def check_colors(scene: model.Scene, where: str) -> None:
+    """Reflectances and transmittances within 0..1 (more than 1 gains energy at every bounce,
+    which overflows float32 path weights after enough bounces), emission within MAX_EMISSION."""
+    for i, m in enumerate(scene.materials):
+        label = f"material {m.name or i}"
+        if m.kind == "diffuse":
+            t = m.reflectance
+            if t.kind == "constant":
+                _check_albedo(where, f"{label} reflectance", t.value)
+            elif t.kind in ("checker", "tiles"):
+                _check_albedo(where, f"{label} reflectance color0", t.color0)
+                _check_albedo(where, f"{label} reflectance color1", t.color1)
+        else:
+            _check_albedo(where, f"{label} specular_reflectance", m.specular_reflectance)
+            if m.is_dielectric:
+                _check_albedo(where, f"{label} specular_transmittance", m.specular_transmittance)
+    for i, e in enumerate(scene.emitters):
+        value = {"point": e.intensity, "directional": e.irradiance}.get(e.kind, e.radiance)
+        v = np.asarray(value, dtype=np.float64)
+        if not np.all((v >= 0.0) & (v <= MAX_EMISSION)):
+            word = {"point": "intensity", "directional": "irradiance"}.get(e.kind, "radiance")
+            raise InputError(f"{where}: emitter {e.name or i} {word} {v.tolist()} must lie within 0..{MAX_EMISSION:g} (the limit on emission)")
+
+
 def check_magnitudes(scene: model.Scene, where: str) -> None:
     """Refuses positions and sizes the float32 kernels cannot represent (MAX_COORDINATE)."""
     _check_magnitude(where, "camera to_world", scene.camera.to_world)
@@ -366,6 +407,7 @@ def validate_scene(scene: model.Scene, where: str) -> None:
         if not 0 <= s.material < len(scene.materials):
             raise InputError(f"{where}: shape {s.name or i} refers to material {s.material}, which does not exist")
     check_magnitudes(scene, where)
+    check_colors(scene, where)
     try:
         check_params(scene)
     except InputError as e:
@@ -445,17 +487,20 @@ def load_scene(
         raise InputError(f"textures.missing={missing_textures!r}: must be one of {', '.join(MISSING_TEXTURE_MODES)}")
     ctx = LoadContext(file=path, allow_outside_paths=allow_outside_paths, missing_textures=mode)
 
-    if path.suffix.lower() == ".xml":
-        from .mitsuba_xml import parse_xml_scene
+    # Arithmetic on hostile values (1e300 positions, say) overflows to inf or NaN, which the
+    # checks then refuse by name; numpy's RuntimeWarnings about it would only add noise.
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore", under="ignore"):
+        if path.suffix.lower() == ".xml":
+            from .mitsuba_xml import parse_xml_scene
 
-        scene = parse_xml_scene(ctx, params)
-    else:
-        from .toml_format import parse_toml_scene
+            scene = parse_xml_scene(ctx, params)
+        else:
+            from .toml_format import parse_toml_scene
 
-        scene = parse_toml_scene(ctx, params)
-    scene.path = path
-    scene.warnings = ctx.warnings + scene.warnings
-    validate_scene(scene, str(path))
+            scene = parse_toml_scene(ctx, params)
+        scene.path = path
+        scene.warnings = ctx.warnings + scene.warnings
+        validate_scene(scene, str(path))
 
     cam = scene.camera
     if width is not None or height is not None:

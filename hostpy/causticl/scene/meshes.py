@@ -23,6 +23,13 @@ MESH_SUFFIXES = (".obj", ".ply", ".glb", ".gltf")
 # below this the three corners are collinear or coincide up to float64 rounding and the triangle
 # has no normal; such triangles are dropped (and counted).
 DEGENERATE_AREA_RATIO = 1e-12
+# Vertices or faces per mesh file beyond this are refused: 2^24 triangles already take gigabytes
+# of host memory through loading, BVH building and the float32 upload. A PLY header is checked
+# before trimesh reads it, since a few bytes of header can claim 10^9 elements.
+MAX_MESH_ELEMENTS = 1 << 24
+# A PLY header longer than this is not a header (the element and property lines of any real
+# file take a few hundred bytes).
+PLY_HEADER_MAX_BYTES = 1 << 16
 
 
 @dataclass
@@ -35,13 +42,43 @@ class MeshData:
     normals_from_file: bool
 
 
+def _check_ply_header(path: Path, label: str) -> None:
+    """Refuses a PLY whose header claims more than MAX_MESH_ELEMENTS of anything; other header
+    faults are left for trimesh to report."""
+    try:
+        with open(path, "rb") as f:
+            head = f.read(PLY_HEADER_MAX_BYTES)
+    except OSError as e:
+        raise InputError(f"{label}: cannot read mesh file: {e.strerror or e}") from None
+    end = head.find(b"end_header")
+    if not head.startswith(b"ply"):
+        return
+    if end < 0:
+        raise InputError(f"{label}: PLY header has no end_header within its first {PLY_HEADER_MAX_BYTES} bytes")
+    for line in head[:end].decode("ascii", "replace").splitlines():
+        parts = line.split()
+        if len(parts) == 3 and parts[0] == "element":
+            try:
+                n = int(parts[2])
+            except ValueError:
+                raise InputError(f"{label}: PLY header: element '{parts[1]}' has the count '{parts[2]}', not an integer") from None
+            if not 0 <= n <= MAX_MESH_ELEMENTS:
+                raise InputError(f"{label}: PLY header claims {n} '{parts[1]}' elements, beyond the limit of {MAX_MESH_ELEMENTS} per mesh")
+
+
 def _read_trimesh(path: Path, label: str):
     import trimesh
 
+    if path.suffix.lower() == ".ply":
+        _check_ply_header(path, label)
     try:
         with _pywarnings.catch_warnings():
             _pywarnings.simplefilter("ignore")
-            loaded = trimesh.load(str(path), process=False, maintain_order=True)
+            # OBJ and PLY: the renderer takes its materials from the scene, so the material and
+            # image files a mesh names are never opened (nor decoded, nor size-bombed); their uvs
+            # are kept. (glTF keeps its uvs only with its materials.)
+            skip = {"skip_materials": True} if path.suffix.lower() in (".obj", ".ply") else {}
+            loaded = trimesh.load(str(path), process=False, maintain_order=True, **skip)
     except Exception as e:  # trimesh raises many types for malformed files
         detail = " ".join(str(e).split())  # messages stay one line
         raise InputError(f"{label}: cannot read mesh file: {type(e).__name__}: {detail}") from None
@@ -112,6 +149,9 @@ def load_mesh(
     for geom, node_matrix in _read_trimesh(path, label):
         v = np.asarray(geom.vertices, dtype=np.float64)
         f = np.asarray(geom.faces, dtype=np.int64).reshape(-1, 3)
+        for what, n in (("vertices", offset + len(v)), ("faces", sum(len(x) for x in faces) + len(f))):
+            if n > MAX_MESH_ELEMENTS:
+                raise InputError(f"{label}: {n} {what}, beyond the limit of {MAX_MESH_ELEMENTS} per mesh")
         bad = ~np.isfinite(v).all(axis=1)
         if bad.any():
             i = int(np.flatnonzero(bad)[0])

@@ -20,7 +20,7 @@ from ..errors import InputError
 from . import ior as ior_tables
 from . import model
 from . import transform as tf
-from .loader import _TYPE_WORDS, MAX_FILM_SIDE, LoadContext, _convert, _field_types, check_crop, check_film, gray_texture, role_flags
+from .loader import _TYPE_WORDS, MAX_FILM_SIDE, LoadContext, _convert, _field_types, check_crop, check_film, gray_texture, one_line, role_flags
 from ..textures import MAX_SLOPE_CORRELATION
 from .meshes import load_mesh
 
@@ -50,7 +50,7 @@ class _Table:
 
     def err(self, key: str | None, msg: str) -> InputError:
         where = self.sub(key) if key else (self.path or "top level")
-        return InputError(f"{self.ctx.file}: {where}: {msg}")
+        return InputError(one_line(f"{self.ctx.file}: {where}: {msg}"))
 
     def has(self, key: str) -> bool:
         return key in self.data
