@@ -168,13 +168,13 @@ class ReuseIntegrator(SMSIntegrator):
             # A sequence keeps the first frame's capacity, with headroom for the records temporal
             # merging adds; a still gets exactly what it found.
             self.pool_capacity = need if not self.temporal else TEMPORAL_POOL_HEADROOM * need + self.num_pixels
-            self.pool = cl.Buffer(self.ctx, mf.READ_WRITE, self.pool_capacity * RECORD_BYTES)
+            self.pool = self._pool_buffer(self.pool_capacity)
         elif need > self.pool_capacity:
             if self.temporal:
                 records = self._truncate(records)
             else:
                 self.pool_capacity = need
-                self.pool = cl.Buffer(self.ctx, mf.READ_WRITE, self.pool_capacity * RECORD_BYTES)
+                self.pool = self._pool_buffer(self.pool_capacity)
         if len(records):
             cl.enqueue_copy(self.queue, self.pool, np.ascontiguousarray(records, np.float32))
         cl.enqueue_copy(self.queue, self.offsets, self.host_offsets)
@@ -195,6 +195,14 @@ class ReuseIntegrator(SMSIntegrator):
         if not self.frame_ready:
             self.record_phase(seed, tiles)
         return super().run_pass(film, tiles, sample_offset, spp, seed, until)
+
+    def _pool_buffer(self, capacity: int) -> cl.Buffer:
+        """The record pool, sized only after phase 1 has counted the records: checked against the
+        device's limits like the planned buffers."""
+        from ..scenegpu import check_plan
+
+        check_plan([("reuse.pool", capacity * RECORD_BYTES)], self.program.device, [("reuse.previous_pool", capacity * RECORD_BYTES if self.prev else 0)])
+        return cl.Buffer(self.ctx, cl.mem_flags.READ_WRITE, capacity * RECORD_BYTES)
 
     def _truncate(self, records: np.ndarray) -> np.ndarray:
         """Keeps the records that fit the fixed pool, pixel by pixel in order (counted)."""

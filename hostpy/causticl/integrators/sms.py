@@ -199,9 +199,4 @@ def merged_method_stats(integrators: list) -> dict:
     first = integrators[0]
     if not hasattr(first, "totals"):
         return first.method_stats()
-    saved = [(i, i.totals.copy()) for i in integrators]
-    total = sum(i.totals for i in integrators)
-    out = first.method_stats_from(total, integrators)
-    for i, t in saved:
-        i.totals[:] = t
-    return out
+    return first.method_stats_from(sum(i.totals for i in integrators), integrators)
