@@ -134,7 +134,8 @@ inline PathResult trace_path(const SceneData* sc, vec3 o, vec3 d, Rng* rng, Path
 #endif
         if (depth + 1 >= max_depth) break;
 #ifdef CAUSTICS_LAYER
-        if (is_caster) {
+        // Casters and bouncers (the slab's second pane) both carry caustic chains.
+        if (shp->flags & (SHAPE_CASTER | SHAPE_BOUNCER)) {
             if (caustic_state != CAUSTIC_NONE) caustic_state = CAUSTIC_CHAIN;
         } else {
             caustic_state = CAUSTIC_AFTER_DIFFUSE;
@@ -169,7 +170,9 @@ inline PathResult trace_path(const SceneData* sc, vec3 o, vec3 d, Rng* rng, Path
             rng_next2(rng);
         }
 #ifdef SMS
-        if (!is_caster) {
+        // Any vertex that cannot be part of a chain (neither a caster nor a bouncer) ends the
+        // chain after the last receiver; a receiver then starts a new one with its request.
+        if (!(shp->flags & (SHAPE_CASTER | SHAPE_BOUNCER))) {
             sms_depth = -1;
             if ((shp->flags & SHAPE_RECEIVER) && !bsdf_is_delta(m) && req_used < SMS_REQUESTS_PER_SAMPLE) {
                 write_sms_request(ctx, req_used, &sh, f, -d, beta, base, shp->material, depth);

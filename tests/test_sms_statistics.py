@@ -73,3 +73,21 @@ def test_biased_sms_energy_grows_with_trials():
         assert means[i + 1] > means[i] - 3 * np.hypot(ses[i], ses[i + 1]), (means, ses)
     assert means[0] < means[-1]
     assert means[-1] < unb.mean() + 3 * np.hypot(ses[-1], unb.std(ddof=1) / np.sqrt(RUNS)), (means, unb.mean())
+
+
+@pytest.mark.slow
+def test_unbiased_sms_slab_with_a_large_light_agrees_with_pt():
+    """The Slab's double refraction (floor -> bumpy pane -> flat pane -> light) with its light
+    made 20 times wider (and as much dimmer per area), so that path tracing converges too."""
+    scene = load_scene("slab", width=48, height=27)
+    light = next(s for s in scene.shapes if s.emitter is not None)
+    grow = 20.0
+    light.to_world = light.to_world.copy()
+    light.to_world[:3, :2] *= grow
+    scene.emitters[light.emitter].radiance = scene.emitters[light.emitter].radiance / grow**2
+    sms = _runs(scene, "sms-unbiased", 16, 800)
+    assert sum(r.stats["manifold"]["successes"] for r in sms) > 1000
+    pt = _runs(scene, "pt", 512, 900)
+    a = agreement(_images(sms), _images(pt), block=6)
+    assert a["max_abs_z"] < a["threshold"], a
+    assert abs(a["mean_a"] - a["mean_b"]) < 4 * a["mean_se"], a
