@@ -358,12 +358,12 @@ def format_table(res: dict) -> list[str]:
 
 
 def cmd_bench_devices(args) -> int:
-    from .cli import _parse_sets
+    from .cli import parse_sets
     from .report import write_json
 
     settings = QUICK if args.quick else FULL
     log = lambda msg: print(f"bench: {msg}", file=sys.stderr)  # noqa: E731
-    res = bench_devices(args.scene, settings, method=args.method, device_spec=args.device, overrides=_parse_sets(args.set), log=log)
+    res = bench_devices(args.scene, settings, method=args.method, device_spec=args.device, overrides=parse_sets(args.set), log=log)
     for line in format_table(res):
         print(line)
     if args.json:

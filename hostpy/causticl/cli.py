@@ -19,7 +19,7 @@ EXIT_INTERRUPTED = 130
 COMMAND_MODULES: list[str] = ["causticl.sequence", "causticl.compare", "causticl.bench_devices"]
 
 
-def _parse_sets(items: list[str] | None) -> dict[str, str]:
+def parse_sets(items: list[str] | None) -> dict[str, str]:
     out = {}
     for it in items or []:
         key, sep, value = it.partition("=")
@@ -88,7 +88,7 @@ def _load(args):
         kw["width"] = args.width
     if getattr(args, "height", None):
         kw["height"] = args.height
-    return load_scene(args.scene, allow_outside_paths=getattr(args, "allow_outside_paths", False), **kw, **_parse_sets(getattr(args, "set", None)))
+    return load_scene(args.scene, allow_outside_paths=getattr(args, "allow_outside_paths", False), **kw, **parse_sets(getattr(args, "set", None)))
 
 
 def add_allow_outside_paths(parser) -> None:

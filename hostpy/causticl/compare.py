@@ -285,7 +285,7 @@ def _reference_label(meta: dict | None) -> str:
 
 def cmd_compare(args) -> int:
     from . import __version__
-    from .cli import EXIT_INTERRUPTED, _parse_sets
+    from .cli import EXIT_INTERRUPTED, parse_sets
     from .imageio import write_image
     from .report import write_json
     from .scene import load_scene
@@ -296,7 +296,7 @@ def cmd_compare(args) -> int:
     if not Path(args.reference).is_file():
         raise InputError(f"--reference: {args.reference}: no such file")
     kw = {k: v for k, v in (("width", args.width), ("height", args.height)) if v}
-    scene = load_scene(args.scene, **kw, **_parse_sets(args.set))
+    scene = load_scene(args.scene, **kw, **parse_sets(args.set))
     for warning in scene.warnings:
         print(f"causticl: warning: {warning}", file=sys.stderr)
     ref, caustic, meta = read_reference(args.reference, scene.width, scene.height)
