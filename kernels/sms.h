@@ -64,6 +64,7 @@ typedef struct {
 #define SMS_STAT_REUSE_STARTS 22    // phase 2: distinct starts gathered (the trials)
 #define SMS_STAT_REUSE_EMPTY 23     // phase 2: requests whose range had no record (no walk)
 #define SMS_STAT_REUSE_DROPPED 24   // phase 1: records beyond a pixel's scratch capacity
+#define SMS_STAT_TOO_DEEP 25        // solutions whose path would exceed max_depth (not summed)
 #define SMS_STATS_N 28
 
 // Distinct solutions one biased estimate can hold; beyond it new solutions are not summed

@@ -49,7 +49,8 @@ inline LightPoint sms_light_point(const SceneData* sc, Rng* rng) {
     float2 u2 = rng_next2(rng);
     float u_tri = rng_next(rng);
     if (ncaustic == 0) return lp;
-    int pick = m_min((int)(u * (float)ncaustic), ncaustic - 1), j = 0, li = -1;
+    int pick = (int)(u * (float)ncaustic), j = 0, li = -1;
+    if (pick >= ncaustic) pick = ncaustic - 1;
     for (int i = 0; i < nl; ++i) {
         if (!(sc->lights[i].flags & LIGHT_CAUSTIC)) continue;
         if (j++ == pick) {
@@ -199,8 +200,13 @@ inline int sms_walk_from(const SceneData* sc, const Receiver* rc, vec3 dir, int 
     stat_add(st, SMS_STAT_WALKS_STAGE2, 1);
     stat_add(st, SMS_STAT_ITERATIONS_STAGE2, it2);
     stat_add(st, SMS_STAT_ITERATIONS, it2);
-    if (e == WALK_OK && wc->max_depth >= 0 && rc->depth0 + ch->k + 2 > wc->max_depth) e = WALK_BUDGET;
     stat_add(st, e == WALK_OK ? SMS_STAT_SUCCESSES : SMS_STAT_FAILURE0 + e, 1);
+    // A solution whose chain would end the path past max_depth is the path tracer's to leave out
+    // too: not counted as found.
+    if (e == WALK_OK && wc->max_depth >= 0 && rc->depth0 + ch->k + 2 > wc->max_depth) {
+        stat_add(st, SMS_STAT_TOO_DEEP, 1);
+        return WALK_TOO_DEEP;
+    }
     return e;
 }
 

@@ -254,6 +254,8 @@ inline rfloat2 RS(dsph)(rfloat3 w, rfloat3 dw, rfloat3 ex, rfloat3 ey, rfloat3 e
 #define WALK_OCCLUDED 8
 #define WALK_OTHER_SHAPE 9
 #define WALK_NUM_CAUSES 10
+// Not a failure of the walk: its solution's path would exceed max_depth (sms_core.h).
+#define WALK_TOO_DEEP 10
 
 inline int RS(vertex_constraint)(const RS(MVertex)* v, rfloat3 xp, rfloat3 dpp_du, rfloat3 dpp_dv, rfloat3 xn, rfloat3 dpn_du,
                                  rfloat3 dpn_dv, bool halfvector, rfloat min_seg, rfloat2* C, rfloat4* A, rfloat4* B, rfloat4* N) {

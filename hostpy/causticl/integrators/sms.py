@@ -43,6 +43,7 @@ STAT = {
     "reuse_starts": 22,
     "reuse_empty": 23,
     "reuse_dropped": 24,
+    "too_deep": 25,
 }
 FAILURE0 = 11
 # kernels/manifold/walk_impl.h WALK_* codes, in order.
@@ -87,6 +88,7 @@ def manifold_stats(totals: np.ndarray) -> dict:
         "solutions": int(t[STAT["solutions"]]),
         "clamped": int(t[STAT["clamped"]]),
         "trial_cap_hits": int(t[STAT["trial_cap"]]),
+        "too_deep": int(t[STAT["too_deep"]]),
     }
 
 
