@@ -21,6 +21,17 @@ PAPER_TABLE1 = {
 }
 
 
+def reference_noise(name: str) -> float:
+    """The reference's own RMSE noise (estimated by make_references.py from its parts)."""
+    meta = REFERENCES / f"{name}.json"
+    return float(json.loads(meta.read_text()).get("noise_rmse", 0.0)) if meta.exists() else 0.0
+
+
+def rmse_without_reference_noise(rmse: float, noise: float) -> float:
+    """E[RMSE^2] against a noisy reference is the true MSE plus the reference's variance."""
+    return float(np.sqrt(max(rmse * rmse - noise * noise, 0.0)))
+
+
 def reference(name: str, size: tuple[int, int]) -> np.ndarray:
     """The reference EXR of a scene at `size`, made by bench/make_references.py."""
     from causticl.imageio import read_image

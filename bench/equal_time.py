@@ -11,13 +11,13 @@ from __future__ import annotations
 
 import argparse
 
-from common import BENCH_SIZE, print_table, reference, write_json
+from common import BENCH_SIZE, print_table, reference, reference_noise, rmse_without_reference_noise, write_json
 
 from causticl.engine import render
 from causticl.scene import load_scene
 
 
-def run(scene, method, seconds, ref, **overrides):
+def run(scene, method, seconds, ref, noise=0.0, **overrides):
     for k, v in overrides.items():
         setattr(scene.reuse, k, v)
     r = render(scene, method=method, time=seconds, reference=ref, progress=False)
@@ -27,6 +27,7 @@ def run(scene, method, seconds, ref, **overrides):
         "spp": s["spp"],
         "time_s": s["time_s"],
         "rmse": s["error"]["rmse"],
+        "rmse-ref noise": rmse_without_reference_noise(s["error"]["rmse"], noise),
         "relmse": s["error"]["relmse"],
         "paths": s.get("manifold", {}).get("solutions"),
         "iterations": s.get("manifold", {}).get("newton_iterations_mean"),
@@ -36,33 +37,33 @@ def run(scene, method, seconds, ref, **overrides):
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--time", type=float, default=60.0, help="seconds per method")
-    ap.add_argument("--scenes", default="ring,plane,sphere,slab")
+    ap.add_argument("--scenes", default="ring,plane,sphere,slab,plane-rough")
     ap.add_argument("--sweep", default="sphere,slab", help="scenes for the reuse-size sweep")
     ap.add_argument("--json", help="write the results here")
     args = ap.parse_args()
     results = {"time_s": args.time, "equal_time": {}, "sweep": {}}
     for name in [s for s in args.scenes.split(",") if s]:
         size = BENCH_SIZE[name]
-        ref = reference(name, size)
+        ref, noise = reference(name, size), reference_noise(name)
         rows = []
         for method in ("pt", "sms", "reuse"):
-            rows.append(run(load_scene(name, width=size[0], height=size[1]), method, args.time, ref))
+            rows.append(run(load_scene(name, width=size[0], height=size[1]), method, args.time, ref, noise))
         by = {r["method"]: r for r in rows}
         for r in rows:
             r["vs sms"] = r["rmse"] / by["sms"]["rmse"]
-        print(f"\n{name} ({size[0]}x{size[1]}, {args.time:g} s each)")
-        print_table(rows, ["method", "spp", "time_s", "rmse", "relmse", "vs sms", "paths", "iterations"])
+        print(f"\n{name} ({size[0]}x{size[1]}, {args.time:g} s each; reference noise RMSE {noise:.4g})")
+        print_table(rows, ["method", "spp", "time_s", "rmse", "rmse-ref noise", "relmse", "vs sms", "paths", "iterations"])
         results["equal_time"][name] = rows
     for name in [s for s in args.sweep.split(",") if s]:
         size = BENCH_SIZE[name]
-        ref = reference(name, size)
+        ref, noise = reference(name, size), reference_noise(name)
         rows = []
         for n in (1, 2, 4, 8):
-            r = run(load_scene(name, width=size[0], height=size[1]), "reuse", args.time, ref, size=n)
+            r = run(load_scene(name, width=size[0], height=size[1]), "reuse", args.time, ref, noise, size=n)
             r["size"] = f"{n}x{n}"
             rows.append(r)
         print(f"\nreuse-size sweep on {name} ({args.time:g} s each)")
-        print_table(rows, ["size", "spp", "rmse", "relmse", "paths", "iterations"])
+        print_table(rows, ["size", "spp", "rmse", "rmse-ref noise", "relmse", "paths", "iterations"])
         results["sweep"][name] = rows
     if args.json:
         write_json(args.json, results)

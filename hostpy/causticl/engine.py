@@ -315,6 +315,8 @@ def run_passes(
 
     def past_budget() -> bool:
         nonlocal next_sample_t
+        if film.spp == 0:
+            return False  # the first pass always completes: every pixel gets a sample
         el = _time.perf_counter() - t0
         if ref is not None and el >= next_sample_t:
             samples.append({"time_s": el, "spp": film.spp, "rmse": rmse(film.image(), ref)})
