@@ -1,7 +1,9 @@
 """Equal-time comparison at the design's bench resolutions: pt, sms and reuse each get the same
 wall time on the same device, one after another in one run; RMSE and relMSE against the
 reference (bench/make_references.py), spp reached, and the ratio RMSE(reuse) / RMSE(sms).
-Then a reuse-size sweep (1, 2, 4, 8) as in the paper's Figure 9: admissible paths found and RMSE
+RMSE against the reference, also without the reference's own noise (its variance subtracted),
+and trimmed (the worst 0.1% of pixels left out: the path tracer's fireflies of lights seen
+through glass, common to every method, otherwise dominate). Then a reuse-size sweep (1, 2, 4, 8) as in the paper's Figure 9: admissible paths found and RMSE
 per size.
 
     python bench/equal_time.py [--time 60] [--scenes ring,plane,sphere,slab] [--sweep sphere,slab]
@@ -13,6 +15,7 @@ import argparse
 
 from common import BENCH_SIZE, print_table, reference, reference_noise, rmse_without_reference_noise, write_json
 
+from causticl.compare import trimmed_rmse
 from causticl.engine import render
 from causticl.scene import load_scene
 
@@ -28,6 +31,7 @@ def run(scene, method, seconds, ref, noise=0.0, **overrides):
         "time_s": s["time_s"],
         "rmse": s["error"]["rmse"],
         "rmse-ref noise": rmse_without_reference_noise(s["error"]["rmse"], noise),
+        "rmse trimmed": trimmed_rmse(r.image, ref),
         "relmse": s["error"]["relmse"],
         "paths": s.get("manifold", {}).get("solutions"),
         "iterations": s.get("manifold", {}).get("newton_iterations_mean"),
@@ -51,8 +55,9 @@ def main() -> None:
         by = {r["method"]: r for r in rows}
         for r in rows:
             r["vs sms"] = r["rmse"] / by["sms"]["rmse"]
+            r["trimmed vs sms"] = r["rmse trimmed"] / by["sms"]["rmse trimmed"]
         print(f"\n{name} ({size[0]}x{size[1]}, {args.time:g} s each; reference noise RMSE {noise:.4g})")
-        print_table(rows, ["method", "spp", "time_s", "rmse", "rmse-ref noise", "relmse", "vs sms", "paths", "iterations"])
+        print_table(rows, ["method", "spp", "time_s", "rmse", "rmse-ref noise", "rmse trimmed", "relmse", "vs sms", "trimmed vs sms", "paths", "iterations"])
         results["equal_time"][name] = rows
     for name in [s for s in args.sweep.split(",") if s]:
         size = BENCH_SIZE[name]
@@ -63,7 +68,7 @@ def main() -> None:
             r["size"] = f"{n}x{n}"
             rows.append(r)
         print(f"\nreuse-size sweep on {name} ({args.time:g} s each)")
-        print_table(rows, ["size", "spp", "rmse", "rmse-ref noise", "relmse", "paths", "iterations"])
+        print_table(rows, ["size", "spp", "rmse", "rmse-ref noise", "rmse trimmed", "relmse", "paths", "iterations"])
         results["sweep"][name] = rows
     if args.json:
         write_json(args.json, results)

@@ -18,6 +18,7 @@ from scipy import ndimage
 
 from causticl import normalmap, textures
 from causticl.errors import InputError
+from causticl.kernelsrc import package_data_dir
 from causticl.scene import load_scene, scenes
 from causticl.scene.loader import LoadContext
 from causticl.scene.toml_format import parse_toml_scene
@@ -104,8 +105,10 @@ def test_renders_with_pt(name, cl_device):
 @pytest.mark.parametrize("name", PAPER_SCENES)
 def test_needs_no_files_outside_the_package(name):
     """Renderable on a fresh install: colour textures and normal maps are procedural, meshes lie
-    in scenes/ and are shipped by pyproject's package-data patterns."""
+    in the package's scenes folder (the repository's in an editable install, the installed copy
+    otherwise) and match pyproject's package-data patterns."""
     scene = load_scene(name)
+    installed_scenes = package_data_dir("scenes").resolve()
     assert not scene.warnings
     for mat in scene.materials:
         assert mat.reflectance.kind != "bitmap"
@@ -113,7 +116,7 @@ def test_needs_no_files_outside_the_package(name):
     patterns = tomllib.loads((REPO / "pyproject.toml").read_text())["tool"]["setuptools"]["package-data"]["causticl.scenes"]
     for s in scene.shapes:
         if s.kind == "mesh":
-            rel = Path(s.filename).resolve().relative_to(SCENES.resolve()).as_posix()
+            rel = Path(s.filename).resolve().relative_to(installed_scenes).as_posix()
             assert any(fnmatch.fnmatch(rel, p) for p in patterns), rel
 
 
