@@ -32,14 +32,15 @@ def rmse_without_reference_noise(rmse: float, noise: float) -> float:
     return float(np.sqrt(max(rmse * rmse - noise * noise, 0.0)))
 
 
-def reference(name: str, size: tuple[int, int]) -> np.ndarray:
-    """The reference EXR of a scene at `size`, made by bench/make_references.py."""
+def reference(name: str, size: tuple[int, int], layer: str | None = None) -> np.ndarray:
+    """The reference EXR of a scene at `size`, made by bench/make_references.py (its RGB, or its
+    `caustics` layer)."""
     from causticl.imageio import read_image
 
     path = REFERENCES / f"{name}.exr"
     if not path.exists():
         sys.exit(f"no reference {path}: run `python bench/make_references.py --scenes {name}` first")
-    img = read_image(path)
+    img = read_image(path, layer)
     if img.shape[:2] != (size[1], size[0]):
         sys.exit(f"reference {path} is {img.shape[1]}x{img.shape[0]}, the bench renders {size[0]}x{size[1]}: remake it")
     return img

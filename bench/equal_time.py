@@ -2,8 +2,10 @@
 wall time on the same device, one after another in one run; RMSE and relMSE against the
 reference (bench/make_references.py), spp reached, and the ratio RMSE(reuse) / RMSE(sms).
 RMSE against the reference, also without the reference's own noise (its variance subtracted),
-and trimmed (the worst 0.1% of pixels left out: the path tracer's fireflies of lights seen
-through glass, common to every method, otherwise dominate). Then a reuse-size sweep (1, 2, 4, 8) as in the paper's Figure 9: admissible paths found and RMSE
+trimmed (the worst 0.1% of pixels left out: the path tracer's fireflies of the light seen in a
+mirror or through glass, common to every method, otherwise dominate), and on the caustics layer
+alone (light that reached a diffuse vertex through specular casters: the part the methods
+estimate differently), against the reference's caustics layer. Then a reuse-size sweep (1, 2, 4, 8) as in the paper's Figure 9: admissible paths found and RMSE
 per size.
 
     python bench/equal_time.py [--time 60] [--scenes ring,plane,sphere,slab] [--sweep sphere,slab]
@@ -17,13 +19,14 @@ from common import BENCH_SIZE, print_table, reference, reference_noise, rmse_wit
 
 from causticl.compare import trimmed_rmse
 from causticl.engine import render
+from causticl.film import rmse
 from causticl.scene import load_scene
 
 
-def run(scene, method, seconds, ref, noise=0.0, **overrides):
+def run(scene, method, seconds, ref, noise=0.0, ref_caustic=None, **overrides):
     for k, v in overrides.items():
         setattr(scene.reuse, k, v)
-    r = render(scene, method=method, time=seconds, reference=ref, progress=False)
+    r = render(scene, method=method, time=seconds, reference=ref, progress=False, caustics_layer=ref_caustic is not None)
     s = r.stats
     return {
         "method": method,
@@ -32,6 +35,7 @@ def run(scene, method, seconds, ref, noise=0.0, **overrides):
         "rmse": s["error"]["rmse"],
         "rmse-ref noise": rmse_without_reference_noise(s["error"]["rmse"], noise),
         "rmse trimmed": trimmed_rmse(r.image, ref),
+        "caustic rmse": None if ref_caustic is None else rmse(r.caustic, ref_caustic),
         "relmse": s["error"]["relmse"],
         "paths": s.get("manifold", {}).get("solutions"),
         "iterations": s.get("manifold", {}).get("newton_iterations_mean"),
@@ -48,16 +52,17 @@ def main() -> None:
     results = {"time_s": args.time, "equal_time": {}, "sweep": {}}
     for name in [s for s in args.scenes.split(",") if s]:
         size = BENCH_SIZE[name]
-        ref, noise = reference(name, size), reference_noise(name)
+        ref, noise, ref_caustic = reference(name, size), reference_noise(name), reference(name, size, "caustics")
         rows = []
         for method in ("pt", "sms", "reuse"):
-            rows.append(run(load_scene(name, width=size[0], height=size[1]), method, args.time, ref, noise))
+            rows.append(run(load_scene(name, width=size[0], height=size[1]), method, args.time, ref, noise, ref_caustic))
         by = {r["method"]: r for r in rows}
         for r in rows:
             r["vs sms"] = r["rmse"] / by["sms"]["rmse"]
             r["trimmed vs sms"] = r["rmse trimmed"] / by["sms"]["rmse trimmed"]
+            r["caustic vs sms"] = r["caustic rmse"] / by["sms"]["caustic rmse"]
         print(f"\n{name} ({size[0]}x{size[1]}, {args.time:g} s each; reference noise RMSE {noise:.4g})")
-        print_table(rows, ["method", "spp", "time_s", "rmse", "rmse-ref noise", "rmse trimmed", "relmse", "vs sms", "trimmed vs sms", "paths", "iterations"])
+        print_table(rows, ["method", "spp", "time_s", "rmse", "rmse-ref noise", "rmse trimmed", "caustic rmse", "relmse", "vs sms", "trimmed vs sms", "caustic vs sms", "paths", "iterations"])
         results["equal_time"][name] = rows
     for name in [s for s in args.sweep.split(",") if s]:
         size = BENCH_SIZE[name]

@@ -9,7 +9,13 @@ import pytest
 os.environ.setdefault("CAUSTICL_CACHE_DIR", str(Path(__file__).resolve().parent.parent / ".cache" / "causticl"))
 
 REPO = Path(__file__).resolve().parent.parent
-REFERENCE_SCENES = REPO.parent / "shared" / "reference-scenes"
+# The SMS authors' public scene files and normal maps (BSD), kept beside the repository, not in
+# it: tests that import them are skipped, with the reason, on a clone without them.
+REFERENCE_SCENES = Path(os.environ.get("CAUSTICL_REFERENCE_SCENES", REPO.parent / "shared" / "reference-scenes"))
+needs_reference_scenes = pytest.mark.skipif(
+    not (REFERENCE_SCENES / "ring.xml").is_file(),
+    reason=f"the SMS reference scenes are not at {REFERENCE_SCENES} (set CAUSTICL_REFERENCE_SCENES)",
+)
 
 
 @pytest.fixture(scope="session")

@@ -13,7 +13,7 @@ from causticl import normalmap as nmap
 from causticl import structs
 from causticl.errors import InputError
 from causticl.kernelsrc import assemble, kernels_dir
-from conftest import REFERENCE_SCENES
+from conftest import REFERENCE_SCENES, needs_reference_scenes
 from kernel_harness import build, run
 
 KERNEL = "tests/normalmap_test.cl"
@@ -248,6 +248,7 @@ def seam_rgb(normals, axis):
     return np.abs(first - last).mean(), np.abs(np.diff(rgb, axis=axis)).mean()
 
 
+@needs_reference_scenes
 @pytest.mark.parametrize(
     "name, std, seam",
     [("normalmap_gaussian.exr", (0.101, 0.108), (0.037, 0.002)), ("normalmap_waves.exr", (0.145, 0.144), (0.003, 0.0023))],

@@ -12,13 +12,13 @@ import numpy as np
 import pytest
 
 from causticl.errors import InputError
+from conftest import REFERENCE_SCENES as REF, needs_reference_scenes
 from causticl.scene import apply_overrides, load_scene, scenes
 from causticl.scene import ior as ior_tables
 from causticl.scene import model
 from causticl.scene.toml_format import dumps_toml, save_toml
 
 REPO = Path(__file__).resolve().parent.parent
-REF = REPO.parent / "shared" / "reference-scenes"
 FLOOR_OBJ = """v -5 0 5
 v 5 0 5
 v -5 0 -5
@@ -117,6 +117,7 @@ def test_documented_example_loads_with_the_documented_meaning(example):
     assert s.flag_sources == {"casters": "file", "receivers": "file", "emitters": "file"}
 
 
+@needs_reference_scenes
 def test_ring_in_toml_equals_ring_xml(example):
     """The example's ring, light and camera are written as in ring.xml: same numbers."""
     t = load_scene(example)
@@ -138,6 +139,7 @@ def test_toml_round_trip(example):
     assert dumps_toml(second, base_dir=example.parent) == out.read_text()
 
 
+@needs_reference_scenes
 @pytest.mark.parametrize("name", ["ring.xml", "sphere_sms.xml"])
 def test_xml_to_toml_round_trip(tmp_path, name):
     x = load_scene(REF / name, missing_textures="gray")
@@ -210,6 +212,7 @@ def test_bad_overrides_name_the_key(example, key, value, message):
         apply_overrides(s, {key: value})
 
 
+@needs_reference_scenes
 def test_width_height_override_drops_crop():
     crop = {"param.crop_offset_x": 420, "param.crop_width": 1080}
     s = load_scene(REF / "plane_sms.xml", missing_textures="gray", **crop)

@@ -12,11 +12,11 @@ import numpy as np
 import pytest
 
 from causticl.errors import InputError
+from conftest import REFERENCE_SCENES as REF, needs_reference_scenes
 from causticl.scene import describe_inference, load_scene
 from causticl.scene import ior as ior_tables
 from causticl.scene import transform as tf
 
-REF = Path(__file__).resolve().parent.parent.parent / "shared" / "reference-scenes"
 TILES = "textures/[2K]Tiles71/Tiles71_col.jpg"
 
 
@@ -58,6 +58,7 @@ def write(folder: Path, name: str, text: str) -> Path:
 # Reference scenes (notes section 7)
 
 
+@needs_reference_scenes
 def test_ring_matches_reference_notes():
     s = load_scene(REF / "ring.xml")
     cam = s.camera
@@ -100,6 +101,7 @@ def test_ring_matches_reference_notes():
     assert (s.sms.constraint, s.sms.twostage, s.sms.max_chain) == ("angle", False, 1)
 
 
+@needs_reference_scenes
 def test_plane_matches_reference_notes():
     s = load_scene(REF / "plane_sms.xml", missing_textures="gray")
     cam = s.camera
@@ -140,6 +142,7 @@ def test_plane_matches_reference_notes():
     assert (s.sms.uniqueness_threshold, s.sms.solver_threshold, s.sms.max_trials) == (1e-5, 1e-5, 10_000_000)
 
 
+@needs_reference_scenes
 def test_plane_floor_texture_uv_scale_when_present(tmp_path):
     """With the photo texture present the floor is a bitmap with Mitsuba's to_uv scale 40."""
     shutil.copy(REF / "plane_sms.xml", tmp_path)
@@ -153,6 +156,7 @@ def test_plane_floor_texture_uv_scale_when_present(tmp_path):
     assert s.warnings == []
 
 
+@needs_reference_scenes
 def test_sphere_matches_reference_notes():
     s = load_scene(REF / "sphere_sms.xml", missing_textures="gray")
     cam = s.camera
@@ -181,6 +185,7 @@ def test_sphere_matches_reference_notes():
     assert s.render.max_depth == 6 and s.sms.uniqueness_threshold == 1e-5
 
 
+@needs_reference_scenes
 def test_rough_plane_needs_alpha_and_takes_it_as_parameter():
     with pytest.raises(InputError, match=r"plane_rough_sms\.xml:84: .*undefined parameter \$alpha.*param\.alpha"):
         load_scene(REF / "plane_rough_sms.xml", missing_textures="gray")
@@ -195,6 +200,7 @@ def test_rough_plane_needs_alpha_and_takes_it_as_parameter():
     np.testing.assert_allclose(c, [0, 8, 0], atol=1e-12)
 
 
+@needs_reference_scenes
 @pytest.mark.parametrize("name", ["plane_sms.xml", "sphere_sms.xml", "plane_rough_sms.xml"])
 def test_missing_photo_texture_is_an_error_unless_gray(name):
     params = {"param.alpha": 0.1} if "rough" in name else {}
@@ -209,11 +215,13 @@ def test_missing_photo_texture_is_an_error_unless_gray(name):
     assert len(s.warnings) == 1 and TILES in s.warnings[0]
 
 
+@needs_reference_scenes
 def test_slab_names_the_missing_mesh():
     with pytest.raises(InputError, match=r"slab_sms\.xml:46: meshes/plane_1\.obj: mesh file not found"):
         load_scene(REF / "slab_sms.xml", missing_textures="gray")
 
 
+@needs_reference_scenes
 def test_slab_without_plane_1_matches_reference_notes(tmp_path):
     text = (REF / "slab_sms.xml").read_text()
     start = text.index('    <shape type="obj">\n        <string name="filename" value="meshes/plane_1.obj"/>')
