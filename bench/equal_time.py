@@ -2,11 +2,12 @@
 wall time on the same device, one after another in one run; RMSE and relMSE against the
 reference (bench/make_references.py), spp reached, and the ratio RMSE(reuse) / RMSE(sms).
 RMSE against the reference, also without the reference's own noise (its variance subtracted),
-trimmed (the worst 0.1% of pixels left out: the path tracer's fireflies of the light seen in a
-mirror or through glass, common to every method, otherwise dominate), and on the caustics layer
-alone (light that reached a diffuse vertex through specular casters: the part the methods
-estimate differently), against the reference's caustics layer. Then a reuse-size sweep (1, 2, 4, 8) as in the paper's Figure 9: admissible paths found and RMSE
-per size.
+trimmed (the worst 0.1% of pixels left out: near a caustic's fold or focus the geometry term is
+unbounded, and single samples there, in every SMS variant and in the reference, otherwise carry
+most of the squared error), and on the caustics layer alone (light that reached a diffuse vertex
+through specular casters: the part the methods estimate differently), against the reference's
+caustics layer. Then a reuse-size sweep (1, 2, 4, 8) as in the paper's Figure 9: admissible
+paths found and RMSE per size.
 
     python bench/equal_time.py [--time 60] [--scenes ring,plane,sphere,slab] [--sweep sphere,slab]
 """

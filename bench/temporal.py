@@ -12,6 +12,7 @@ import argparse
 import numpy as np
 from common import BENCH_SIZE, REFERENCES, print_table, write_json
 
+from causticl.compare import trimmed_rmse
 from causticl.engine import render
 from causticl.film import rmse
 from causticl.imageio import read_image, write_image
@@ -47,15 +48,30 @@ def main() -> None:
         refs = [frame_reference(name, sc, f, args.ref_time) for f in range(args.frames)]
         per = {}
         for temporal in (False, True):
-            errs = []
-            render_sequence(sc, args.frames, method="reuse", temporal=temporal, time=args.time, progress=False,
-                            on_frame=lambda f, r, errs=errs: errs.append(rmse(r.image, refs[f])))
-            per[temporal] = errs
-        rows = [{"frame": f, "rmse spatial": per[False][f], "rmse temporal": per[True][f], "ratio": per[True][f] / per[False][f]} for f in range(args.frames)]
+            frames = []
+
+            def keep(f, r, frames=frames):
+                m = r.stats.get("manifold", {})
+                frames.append({"rmse": rmse(r.image, refs[f]), "trimmed": trimmed_rmse(r.image, refs[f]), "spp": r.stats["spp"],
+                               "paths": m.get("solutions"), "walks": m.get("walks")})
+
+            render_sequence(sc, args.frames, method="reuse", temporal=temporal, time=args.time, progress=False, on_frame=keep)
+            per[temporal] = frames
+        rows = []
+        for f in range(args.frames):
+            s_, t_ = per[False][f], per[True][f]
+            rows.append({"frame": f, "rmse spatial": s_["rmse"], "rmse temporal": t_["rmse"], "ratio": t_["rmse"] / s_["rmse"],
+                         "trimmed spatial": s_["trimmed"], "trimmed temporal": t_["trimmed"],
+                         "spp spatial": s_["spp"], "spp temporal": t_["spp"],
+                         "paths spatial": s_["paths"], "paths temporal": t_["paths"]})
         later = np.array([r["ratio"] for r in rows[1:]])
         print(f"\n{name}: {args.frames} frames, {args.time:g} s per frame, {sc.width}x{sc.height}")
-        print_table(rows, ["frame", "rmse spatial", "rmse temporal", "ratio"])
-        print(f"frames after the first: mean RMSE spatial {np.mean(per[False][1:]):.5g}, temporal {np.mean(per[True][1:]):.5g}; temporal lower on {int((later < 1).sum())} of {len(later)}")
+        print_table(rows, list(rows[0]))
+        def mean(key):
+            return np.mean([r[key] for r in rows[1:]])
+
+        print(f"frames after the first: mean RMSE spatial {mean('rmse spatial'):.5g}, temporal {mean('rmse temporal'):.5g} "
+              f"(trimmed {mean('trimmed spatial'):.5g}, {mean('trimmed temporal'):.5g}); temporal lower on {int((later < 1).sum())} of {len(later)}")
         out[name] = rows
     if args.json:
         write_json(args.json, out)

@@ -118,10 +118,21 @@ inline float env_light_pdf(const SceneData* sc) {
 // translated by 1e4) the light point's own float32 rounding exceeds the fraction.
 #define SHADOW_RAY_SHORTEN 1e-4f
 
+// The ray leaves from the offset origin and is aimed at the light point from there, not sent
+// along wi: moving the origin by the offset toward the light shortens the way to the light's
+// surface by offset / cos(angle at the light), which near grazing exceeds any fixed margin and
+// lets the ray hit the emitter it is aimed at (gold-ring translated by 1e4: the far floor, which
+// sees the light at cos 0.4, lost most of its direct light). wi stays the direction the caller
+// shades with.
 inline bool shadow_ray_blocked(const SceneData* sc, vec3 p, vec3 ng, int prim, vec3 wi, float dist) {
     vec3 o = offset_ray_origin(p, ng, wi);
-    float tmax = dist < INF_F ? dist * (1.0f - SHADOW_RAY_SHORTEN) - 2.0f * RAY_OFFSET_REL * v3_max_abs(p + wi * dist) : INF_F;
-    return trace_any(&sc->geom, o, wi, tmax, prim);
+    if (!(dist < INF_F)) return trace_any(&sc->geom, o, wi, INF_F, prim);
+    vec3 target = p + wi * dist;
+    vec3 to_target = target - o;
+    float len = v3_len(to_target);
+    if (!(len > 0.0f)) return false;
+    float tmax = len * (1.0f - SHADOW_RAY_SHORTEN) - 2.0f * RAY_OFFSET_REL * v3_max_abs(target);
+    return trace_any(&sc->geom, o, to_target * (1.0f / len), tmax, prim);
 }
 
 // Power heuristic a^2 / (a^2 + b^2) in the ratio form: a density of a far or tiny light (or of

@@ -4,7 +4,8 @@
 // of its pixel (first specular vertex, caster, path depth of the request, chain length),
 // de-duplicated as the paper does: two records are the same when the directions from the
 // pixel's anchor (the shading point of its centre sample at that depth) to their vertices agree.
-// Records of the previous frame, when given, are merged in the same way (temporal reuse).
+// Records of the previous frame, when given, are solved again at the pixel's anchor and the
+// solutions they reach merged in the same way (temporal reuse).
 // Phase 2 (reuse_pass): each SMS request gathers the records of its pixel's reuse range (an
 // aligned size x size block), de-duplicates them against its own shading point, and starts one
 // second-stage walk from each: as many Bernoulli trials as there are distinct records, none where
@@ -13,6 +14,8 @@
 
 // Records a pixel may collect in phase 1 (the host packs them into the frame's pool).
 #define REUSE_SCRATCH 16
+// Salt of the random stream that solves the previous frame's records again (temporal reuse).
+#define TEMPORAL_RNG_SALT 0x6a09e667u
 // Distinct starts one request gathers from its range in phase 2.
 #define REUSE_MAX_STARTS 64
 // Distinct casters one request draws offset normals for.
@@ -64,22 +67,35 @@ __kernel void reuse_record(SCENE_ARGS, __global const SMSRequest* requests, int 
     vec3 anchor_p[REUSE_ANCHORS];
     int anchor_d[REUSE_ANCHORS];
     int nanchor = 0;
+#ifdef TEMPORAL
+    // Where the previous frame's records are solved again: each anchor's receiver and light point.
+    Receiver anchor_rc[REUSE_ANCHORS];
+    LightPoint anchor_lp[REUSE_ANCHORS];
+#endif
     for (int r = 0; r < slots; ++r) {
         __global const SMSRequest* rq = &requests[gid * slots + r];
         if (rq->material < 0) continue;
         Receiver rc = receiver_from_request(rq);
         // The anchor of this depth: the first request at it, which is the centre sample's.
         int a = -1;
+        bool new_anchor = false;
         for (int j = 0; j < nanchor; ++j)
             if (anchor_d[j] == rc.depth0) a = j;
         if (a < 0 && nanchor < REUSE_ANCHORS) {
             a = nanchor++;
             anchor_p[a] = rc.x0;
             anchor_d[a] = rc.depth0;
+            new_anchor = true;
         }
         vec3 anchor = a >= 0 ? anchor_p[a] : rc.x0;
         Rng rng = request_rng(rq, seed);
         LightPoint lp = sms_light_point(&sc, &rng);
+#ifdef TEMPORAL
+        if (new_anchor) {
+            anchor_rc[a] = rc;
+            anchor_lp[a] = lp;
+        }
+#endif
         if (!lp.valid) continue;
         for (int c = 0; c < sc.consts->num_shapes; ++c) {
             if (!(sc.surf.shapes[c].flags & SHAPE_CASTER)) continue;
@@ -95,19 +111,34 @@ __kernel void reuse_record(SCENE_ARGS, __global const SMSRequest* requests, int 
         }
     }
 #ifdef TEMPORAL
-    // Only a temporal sequence's program merges the previous frame's records.
+    // Only a temporal sequence's program merges the previous frame's records. They are starting
+    // points only: each is solved again at this pixel's anchor of its depth, against this
+    // frame's light and casters, and the solution it reaches is merged, de-duplicated against
+    // this frame's own. (Merging the old vertices themselves, which a moving light had carried
+    // past the de-duplication threshold, doubled the starts gathered in phase 2 for the same
+    // solutions.) A record whose depth has no anchor here, or whose walk fails, is dropped.
     if (use_prev) {
         int pixel = tile_pixel(gid, tile, sc.cam->width);
+        WalkConfig resolve = wc;
+        resolve.max_iterations = cfg->reuse_max_iterations;
         int off = prev_offsets[pixel];
         for (int j = 0; j < prev_counts[pixel]; ++j) {
             float4 rec = prev_pool[off + j];
             int age = rec_age(rec) + 1;
             if (age > max_age) continue;
-            rec.w = as_float(rec_pack(rec_shape(rec), rec_depth(rec), rec_k(rec), age));
-            vec3 anchor = v3_from4(rec);
-            for (int q = 0; q < nanchor; ++q)
-                if (anchor_d[q] == rec_depth(rec)) anchor = anchor_p[q];
-            if (!record_list_add(list, &nrec, REUSE_SCRATCH, rec, anchor, dedup_threshold)) dropped += 1;
+            int q = -1;
+            for (int i = 0; i < nanchor; ++i)
+                if (anchor_d[i] == rec_depth(rec)) q = i;
+            if (q < 0 || !anchor_lp[q].valid) continue;
+            int c = rec_shape(rec);
+            Rng rng = rng_make((uint)pixel, (uint)j, seed ^ TEMPORAL_RNG_SALT);
+            CasterOffset co = caster_offset(&sc, c, &rng);
+            vec3 d0 = v3_normalize(v3_from4(rec) - anchor_rc[q].x0);
+            RS(Chain) ch;
+            bool seed_ok;
+            if (sms_walk_from(&sc, &anchor_rc[q], d0, c, co.m, anchor_lp[q].p, &resolve, false, &rng, &ch, st, &seed_ok) != WALK_OK) continue;
+            float4 solved = v4_from3(RS(r3_to_f3)(ch.v[0].p), as_float(rec_pack(c, rec_depth(rec), ch.k, age)));
+            if (!record_list_add(list, &nrec, REUSE_SCRATCH, solved, anchor_p[q], dedup_threshold)) dropped += 1;
         }
     }
 #endif

@@ -701,15 +701,15 @@ def test_transformed_scene_image(scale, offset):
     _assert_images_agree([r.image for r in a], [r.image for r in b])
 
 
-def test_translated_scene_caustic_layer():
-    """The same scene 1e4 from the origin, where float32 positions are 1e-3 apart: the caustic
-    (the SMS layer) is the untransformed one within noise. (The full image at 1e4 differs from
-    the untransformed one in a few blocks along the ring's shadow edge, beyond noise; up to 1e3
-    it matches: test_transformed_scene_image.)"""
+def test_translated_scene_image_and_caustic_layer():
+    """The same scene 1e4 from the origin, where float32 positions are 1e-3 apart: the image, and
+    its caustic (the SMS layer) alone, are the untransformed ones within noise. (The far floor
+    once went dark here: shadow rays aimed along the unoffset direction hit the light itself.)"""
     base = _ring_scene()
     a = _renders(base, "sms", 300, layer=True)
     b = _renders(transform_scene(base, 1.0, 1e4), "sms", 400, layer=True)
     assert sum(r.stats["manifold"]["successes"] for r in b) > 0.9 * sum(r.stats["manifold"]["successes"] for r in a)
+    _assert_images_agree([r.image for r in a], [r.image for r in b])
     _assert_images_agree([r.caustic for r in a], [r.caustic for r in b])
 
 
