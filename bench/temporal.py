@@ -67,6 +67,7 @@ def main() -> None:
         later = np.array([r["ratio"] for r in rows[1:]])
         print(f"\n{name}: {args.frames} frames, {args.time:g} s per frame, {sc.width}x{sc.height}")
         print_table(rows, list(rows[0]))
+
         def mean(key):
             return np.mean([r[key] for r in rows[1:]])
 

@@ -9,14 +9,13 @@ import manifold_ref as ref
 from causticl import manifold
 from causticl.engine import open_session, render
 from causticl.scene import load_scene
-from conftest import REFERENCE_SCENES, needs_reference_scenes
 
 W, H = 36, 27
 
 
 @pytest.fixture(scope="module")
 def ring_scene():
-    return load_scene(REFERENCE_SCENES / "ring.xml", width=W, height=H)
+    return load_scene("ring", width=W, height=H)  # the built-in copy of ring.xml
 
 
 def _record_fields(records):
@@ -44,7 +43,6 @@ def _camera_floor_points(scene):
     return p, visible
 
 
-@needs_reference_scenes
 def test_reuse_records_contain_sms_solutions(ring_scene):
     sc = ring_scene
     sc.reuse.phase1_spp, sc.reuse.size, sc.reuse.trials = 2, 2, 16
@@ -90,7 +88,6 @@ def test_reuse_records_contain_sms_solutions(ring_scene):
     assert contained >= 0.95 * checked, (contained, checked)
 
 
-@needs_reference_scenes
 def test_reuse_walks_only_where_records_are(ring_scene):
     r = render(ring_scene, method="reuse", spp=2, progress=False)
     m, ru = r.stats["manifold"], r.stats["reuse"]
@@ -102,7 +99,6 @@ def test_reuse_walks_only_where_records_are(ring_scene):
     assert r.stats["nonfinite_samples"] == 0
 
 
-@needs_reference_scenes
 def test_reuse_needs_fewer_iterations_than_sms(ring_scene):
     sms = render(ring_scene, method="sms", spp=2, progress=False).stats["manifold"]
     reuse = render(ring_scene, method="reuse", spp=2, progress=False).stats["manifold"]
@@ -110,7 +106,6 @@ def test_reuse_needs_fewer_iterations_than_sms(ring_scene):
     assert reuse["successes"] / reuse["walks"] > sms["successes"] / sms["walks"]
 
 
-@needs_reference_scenes
 def test_reuse_storage_is_reported_and_small(ring_scene):
     r = render(ring_scene, method="reuse", spp=1, progress=False)
     ru = r.stats["reuse"]
