@@ -256,3 +256,14 @@ def test_old_or_missing_scene_version(tmp_path):
 ])
 def test_bad_toml_values_name_the_key(tmp_path, text, pattern):
     expect(r"s\.toml: " + pattern, load_scene, toml(tmp_path, text + '[[emitters]]\nkind = "point"\n'))
+
+
+def test_area_light_on_a_missing_shape_is_refused():
+    """A scene edited in Python so that its area light names a shape no longer there: a one-line
+    error naming the emitter, before any kernel reads past the shape table."""
+    from causticl.engine import render
+
+    scene = load_scene(Path(__file__).resolve().parent.parent / "scenes" / "gold-ring.xml", width=8, height=6)
+    scene.shapes = [s for s in scene.shapes if s.kind != "cylinder"]  # the light's shape index now dangles
+    with pytest.raises(InputError, match=r"emitter 0: area light attached to shape 2, but the scene has 2 shapes"):
+        render(scene, method="pt", spp=1, progress=False)

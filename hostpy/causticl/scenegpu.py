@@ -277,6 +277,14 @@ def _camera_array(scene: Scene) -> np.ndarray:
     return r
 
 
+def check_area_lights(scene: Scene) -> None:
+    """A scene built or edited in Python (not loaded from a file, which the loader checks) whose
+    area light names a shape that is not there would make the kernels read past the shape table."""
+    for i, e in enumerate(scene.emitters):
+        if e.kind == "area" and not (isinstance(e.shape, (int, np.integer)) and 0 <= e.shape < len(scene.shapes)):
+            raise InputError(f"emitter {i}: area light attached to shape {e.shape}, but the scene has {len(scene.shapes)} shapes")
+
+
 def host_scene(scene: Scene, features: FeatureSet, frame: int = 0, normalmap_cache: dict | None = None) -> HostScene:
     """Every array the kernels need, laid out for them; nothing for absent features."""
     tri_pos, tri_idx, vpos, vn, vuv = [], [], [], [], []
@@ -286,6 +294,7 @@ def host_scene(scene: Scene, features: FeatureSet, frame: int = 0, normalmap_cac
     nv = nt = tri_list_len = 0
     lo = np.full(3, np.inf)
     hi = np.full(3, -np.inf)
+    check_area_lights(scene)
     light_of_shape = {e.shape: i for i, e in enumerate(scene.emitters) if e.kind == "area"}
     for si, s in enumerate(scene.shapes):
         rec = shapes[si]
