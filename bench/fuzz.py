@@ -15,7 +15,6 @@ from __future__ import annotations
 
 import argparse
 import collections
-import subprocess
 import sys
 import tempfile
 import time
@@ -29,7 +28,13 @@ import fuzz_scenes as fz  # noqa: E402
 from hypothesis import HealthCheck, given, note, settings  # noqa: E402
 from hypothesis import strategies as st  # noqa: E402
 
-CAUSTICL = str(Path(sys.executable).with_name("causticl"))
+# Each kind's cases; "cli" sends mutated scenes through the causticl command, a process each.
+STRATEGIES = {
+    "toml": fz.toml_scene,
+    "xml": fz.xml_scene,
+    "mesh": fz.mesh_case,
+    "cli": lambda: st.one_of(fz.toml_scene(), fz.xml_scene()),
+}
 
 
 def run_kind(kind: str, examples: int, folder: Path, counts: collections.Counter) -> bool:
@@ -42,43 +47,14 @@ def run_kind(kind: str, examples: int, folder: Path, counts: collections.Counter
         n[0] += 1
         return folder / f"{kind}{n[0]}"
 
-    if kind == "toml":
-        @conf
-        @given(case=fz.toml_scene())
-        def one(case):
-            text, name, method, what = case
-            note(what)
-            counts[(kind, fz.render_or_refuse(fz.write_case(fresh(), f"{name}.toml", text), method))] += 1
-    elif kind == "xml":
-        @conf
-        @given(case=fz.xml_scene())
-        def one(case):
-            data, name, method, what = case
-            note(what)
-            counts[(kind, fz.render_or_refuse(fz.write_case(fresh(), f"{name}.xml", data), method))] += 1
-    elif kind == "mesh":
-        @conf
-        @given(case=fz.mesh_case())
-        def one(case):
-            files, text, what = case
-            note(what)
-            counts[(kind, fz.render_or_refuse(fz.write_case(fresh(), "s.toml", text, files), "pt"))] += 1
-    else:
-        @conf
-        @given(case=st.one_of(fz.toml_scene(), fz.xml_scene()))
-        def one(case):
-            data, name, method, what = case
-            note(what)
-            d = fresh()
-            path = fz.write_case(d, f"{name}.{'xml' if isinstance(data, bytes) else 'toml'}", data)
-            proc = subprocess.run([CAUSTICL, "render", str(path), "--method", method, "--spp", "1", "--width", str(fz.FUZZ_WIDTH),
-                                   "--height", str(fz.FUZZ_HEIGHT), "--quiet", "-o", str(d / "o.exr")],
-                                  capture_output=True, text=True, timeout=fz.CASE_TIMEOUT_S)
-            lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
-            assert "Traceback" not in proc.stderr, proc.stderr
-            assert proc.returncode == 0 or (proc.returncode == 2 and len(lines) == 1 and lines[0].startswith("causticl: error: ")), \
-                (proc.returncode, proc.stderr)
-            counts[(kind, "rendered" if proc.returncode == 0 else "refused")] += 1
+    @conf
+    @given(case=STRATEGIES[kind]())
+    def one(case):
+        d = fresh()
+        path, method, what = fz.case_file(d, case)
+        note(what)
+        outcome = fz.cli_render_or_refuse(path, method, d) if kind == "cli" else fz.render_or_refuse(path, method)
+        counts[(kind, outcome)] += 1
 
     t0 = time.monotonic()
     try:

@@ -20,6 +20,8 @@ import json
 import math
 import signal
 import struct
+import subprocess
+import sys
 import tomllib
 import xml.etree.ElementTree as ET
 from pathlib import Path
@@ -380,3 +382,36 @@ def write_case(folder: Path, name: str, data: bytes | str, extra: dict | None = 
     p = folder / name
     p.write_bytes(data.encode() if isinstance(data, str) else data)
     return p
+
+
+def case_file(folder: Path, case: tuple) -> tuple[Path, str, str]:
+    """Writes a generated case to `folder`: a mutated scene (data, name, method, what), XML as
+    bytes and TOML as text, or a mesh case (files, text, what) rendered with pt.
+    -> (scene path, method, what was done to it)."""
+    if len(case) == 3:
+        files, text, what = case
+        return write_case(folder, "s.toml", text, files), "pt", what
+    data, name, method, what = case
+    suffix = "xml" if isinstance(data, bytes) else "toml"
+    return write_case(folder, f"{name}.{suffix}", data), method, what
+
+
+CAUSTICL = str(Path(sys.executable).with_name("causticl"))
+
+
+def cli_render_or_refuse(path: Path, method: str, folder: Path, what: str = "") -> str:
+    """render_or_refuse through the causticl CLI, in a process of its own: 'rendered' (exit 0, the
+    image written) or 'refused' (exit 2, one error line); raises AssertionError otherwise."""
+    out = folder / "o.exr"
+    proc = subprocess.run(
+        [CAUSTICL, "render", str(path), "--method", method, "--spp", "1", "--width", str(FUZZ_WIDTH), "--height", str(FUZZ_HEIGHT),
+         "--quiet", "-o", str(out)],
+        capture_output=True, text=True, timeout=CASE_TIMEOUT_S,
+    )
+    assert "Traceback" not in proc.stderr, (what, proc.stderr)
+    if proc.returncode == 0:
+        assert out.exists()
+        return "rendered"
+    lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]
+    assert proc.returncode == 2 and len(lines) == 1 and lines[0].startswith("causticl: error: "), (what, proc.returncode, proc.stderr)
+    return "refused"
