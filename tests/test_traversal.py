@@ -573,12 +573,16 @@ def test_mixed_scene_matches_float64(cl_env, transform):
     check_against_reference(o, d, t_any, p, ref_t, ref_p, tris, prims, 3.0 * scale, any_hit=True)
 
 
+def mixed_scene_and_rays(rng, n=20_000):
+    """mixed_scene, its BVH and n float32 random rays through it."""
+    tris, prims = mixed_scene(rng)
+    o, d = random_rays(rng, n)
+    return tris, prims, bvh.build(tris, prims), o.astype(np.float32), d.astype(np.float32)
+
+
 def test_tmax_limits_both_queries(cl_env):
     rng = np.random.default_rng(21)
-    tris, prims = mixed_scene(rng)
-    geom = bvh.build(tris, prims)
-    o, d = random_rays(rng, 20_000)
-    o, d = o.astype(np.float32), d.astype(np.float32)
+    tris, prims, geom, o, d = mixed_scene_and_rays(rng)
     ref_t, ref_p = ref_closest(o, d, tris, prims)
     tmax = rng.uniform(0.0, 2.0, len(o))
     # Keep clear of the ambiguous case of a hit at tmax itself.
@@ -716,10 +720,7 @@ def test_spawned_rays_do_not_self_intersect(cl_env, transform):
 
 def test_normals_and_positions_match_float64(cl_env):
     rng = np.random.default_rng(24)
-    tris, prims = mixed_scene(rng)
-    geom = bvh.build(tris, prims)
-    o, d = random_rays(rng, 20_000)
-    o, d = o.astype(np.float32), d.astype(np.float32)
+    tris, prims, geom, o, d = mixed_scene_and_rays(rng)
     t, u, v, p = trace(cl_env, geom, o, d)
     hit = p >= 0
     hits = np.stack([t, u, v, p.view(np.float32)], axis=1).astype(np.float32)[hit]
@@ -784,10 +785,7 @@ def test_every_feature_subset_builds_and_traces(cl_env, features):
 def test_portable_mask_extraction_gives_identical_hits(cl_env):
     """The device switch (CAUSTICL_X86_AVX where the host has it) changes speed, not results."""
     rng = np.random.default_rng(27)
-    tris, prims = mixed_scene(rng)
-    geom = bvh.build(tris, prims)
-    o, d = random_rays(rng, 20_000)
-    o, d = o.astype(np.float32), d.astype(np.float32)
+    tris, prims, geom, o, d = mixed_scene_and_rays(rng)
     for any_hit in (False, True):
         a = trace(cl_env, geom, o, d, any_hit=any_hit)
         b = trace(cl_env, geom, o, d, any_hit=any_hit, device_switches=False)
