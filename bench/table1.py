@@ -1,6 +1,9 @@
 """The paper's Table 1 for this implementation: mean Newton iterations per walk of biased SMS
 (first and second stage of the two-stage walk) and of `reuse` (its walks start at recorded
 vertices and use only the second stage), beside the paper's numbers, and walk success rates.
+`reuse` counts every walk; `reuse completed` leaves out the walks stopped at their first
+iterations because Newton predicted a solution the request already held (most of the starts of
+a range are one solution seen from neighbouring pixels), so it is the cost of a walk that runs.
 
     python bench/table1.py [--spp 4] [--scale 0.5]
 """
@@ -37,6 +40,8 @@ def main() -> None:
                 "sms stage1": sms["newton_iterations_mean_stage1"] or None,
                 "sms stage2": sms["newton_iterations_mean_stage2"],
                 "reuse": ru["newton_iterations_mean"],
+                "reuse completed": ru["newton_iterations_mean_completed"],
+                "stopped as duplicate": ru["stopped_as_duplicate"] / max(ru["walks"], 1),
                 "reuse (budget 20)": ru20["newton_iterations_mean"],
                 "paper sms1": paper[0],
                 "paper sms2": paper[1],

@@ -43,6 +43,7 @@ __kernel void manifold_solve(SCENE_ARGS, __global const float4* shading_points, 
     wc.clamp = false;
     wc.max_depth = -1;
     wc.min_seg = WALK_MIN_SEGMENT_REL * sc.consts->scene_radius;
+    wc.known = 0;
     int st[SMS_STATS_N];
     for (int i = 0; i < SMS_STATS_N; ++i) st[i] = 0;
     Rng rng = rng_make((uint)gid, 0u, 0x51ed270bu);

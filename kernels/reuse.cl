@@ -193,6 +193,9 @@ __kernel void reuse_pass(SCENE_ARGS, __global const SMSRequest* requests, int sl
         if (!lp.valid) continue;
         SolutionSet set;
         set.n = 0;
+        // Most starts of a range are the same solution seen from neighbouring pixels: their walks
+        // stop as soon as Newton predicts one this request already holds.
+        wc.known = &set;
         vec3 est = v3s(0.0f);
         // One offset normal per caster and request, drawn when the caster is first met.
         int offset_caster[REUSE_OFFSETS];

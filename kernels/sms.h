@@ -65,6 +65,8 @@ typedef struct {
 #define SMS_STAT_REUSE_EMPTY 23     // phase 2: requests whose range had no record (no walk)
 #define SMS_STAT_REUSE_DROPPED 24   // phase 1: records beyond a pixel's scratch capacity
 #define SMS_STAT_TOO_DEEP 25        // solutions whose path would exceed max_depth (not summed)
+#define SMS_STAT_DUPLICATES 26      // walks stopped on a solution the estimate already held
+#define SMS_STAT_DUPLICATE_ITERATIONS 27  // the Newton iterations of those walks
 #define SMS_STATS_N 28
 
 // Distinct solutions one biased estimate can hold; beyond it new solutions are not summed

@@ -83,6 +83,14 @@ inline LightPoint sms_light_point(const SceneData* sc, Rng* rng) {
     return lp;
 }
 
+// The distinct solutions of one estimate, identified by direction from x0 and chain length
+// (notes 5.1); full sets take no more (never below M = SMS_MAX_SOLUTIONS trials).
+typedef struct {
+    vec3 dir[SMS_MAX_SOLUTIONS];
+    int k[SMS_MAX_SOLUTIONS];
+    int n;
+} SolutionSet;
+
 typedef struct {
     int max_iterations;
     float threshold;
@@ -92,6 +100,9 @@ typedef struct {
     bool clamp;
     int max_depth;
     float min_seg;
+    // The solutions this estimate already holds, or 0: a (second-stage) walk whose Newton
+    // prediction reaches one of them stops there (WALK_DUPLICATE) instead of converging to it.
+    const SolutionSet* known;
 } WalkConfig;
 
 inline WalkConfig walk_config(const SceneData* sc, __global const SMSConfig* cfg) {
@@ -104,6 +115,7 @@ inline WalkConfig walk_config(const SceneData* sc, __global const SMSConfig* cfg
     w.clamp = cfg->clamp_geometry != 0;
     w.max_depth = cfg->max_depth;
     w.min_seg = WALK_MIN_SEGMENT_REL * sc->consts->scene_radius;
+    w.known = 0;
     return w;
 }
 
@@ -150,6 +162,10 @@ inline int sms_walk_from(const SceneData* sc, const Receiver* rc, vec3 dir, int 
     wp.threshold = (rfloat)wc->threshold;
     wp.halfvector = wc->halfvector;
     wp.min_seg = (rfloat)wc->min_seg;
+    wp.known_dir = 0;
+    wp.known_k = 0;
+    wp.known_n = 0;
+    wp.known_threshold = wc->uniqueness;
     RS(ChainSpec) spec;
     spec.k = 0;
     for (int i = 0; i < MAX_CHAIN; ++i) {
@@ -195,12 +211,22 @@ inline int sms_walk_from(const SceneData* sc, const Receiver* rc, vec3 dir, int 
         }
     }
     int it2 = 0;
+    if (wc->known) {
+        wp.known_dir = wc->known->dir;
+        wp.known_k = wc->known->k;
+        wp.known_n = wc->known->n;
+    }
     e = RS(walk)(sc, x0, rc->ng0, rc->prim0, rxl, &spec, ch, &wp, &it2);
     stat_add(st, SMS_STAT_WALKS, 1);
     stat_add(st, SMS_STAT_WALKS_STAGE2, 1);
     stat_add(st, SMS_STAT_ITERATIONS_STAGE2, it2);
     stat_add(st, SMS_STAT_ITERATIONS, it2);
-    stat_add(st, e == WALK_OK ? SMS_STAT_SUCCESSES : SMS_STAT_FAILURE0 + e, 1);
+    // A walk stopped on a known solution converged too: it counts as a success, and apart.
+    stat_add(st, e == WALK_OK || e == WALK_DUPLICATE ? SMS_STAT_SUCCESSES : SMS_STAT_FAILURE0 + e, 1);
+    if (e == WALK_DUPLICATE) {
+        stat_add(st, SMS_STAT_DUPLICATES, 1);
+        stat_add(st, SMS_STAT_DUPLICATE_ITERATIONS, it2);
+    }
     // A solution whose chain would end the path past max_depth is the path tracer's to leave out
     // too: not counted as found.
     if (e == WALK_OK && wc->max_depth >= 0 && rc->depth0 + ch->k + 2 > wc->max_depth) {
@@ -343,14 +369,6 @@ inline vec3 sms_contribution(const SceneData* sc, const Receiver* rc, const RS(C
 inline vec3 chain_direction(const Receiver* rc, const RS(Chain)* ch) { return v3_normalize(RS(r3_to_f3)(ch->v[0].p) - rc->x0); }
 
 inline bool same_solution(vec3 a, int ka, vec3 b, int kb, float threshold) { return ka == kb && m_abs(v3_dot(a, b) - 1.0f) < threshold; }
-
-// The distinct solutions of one estimate, identified by direction from x0 and chain length
-// (notes 5.1); full sets take no more (never below M = SMS_MAX_SOLUTIONS trials).
-typedef struct {
-    vec3 dir[SMS_MAX_SOLUTIONS];
-    int k[SMS_MAX_SOLUTIONS];
-    int n;
-} SolutionSet;
 
 inline bool solution_set_add(SolutionSet* set, vec3 d, int k, float threshold) {
     for (int j = 0; j < set->n; ++j)

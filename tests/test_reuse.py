@@ -103,6 +103,9 @@ def test_reuse_needs_fewer_iterations_than_sms(ring_scene):
     sms = render(ring_scene, method="sms", spp=2, progress=False).stats["manifold"]
     reuse = render(ring_scene, method="reuse", spp=2, progress=False).stats["manifold"]
     assert reuse["newton_iterations_mean"] < sms["newton_iterations_mean_stage2"]
+    # Also without the walks stopped early on a solution already found.
+    assert reuse["stopped_as_duplicate"] > 0
+    assert reuse["newton_iterations_mean_completed"] < sms["newton_iterations_mean_stage2"]
     assert reuse["successes"] / reuse["walks"] > sms["successes"] / sms["walks"]
 
 

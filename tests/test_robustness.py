@@ -32,6 +32,8 @@ CLI_TIMEOUT_S = 120
 # would: far below this (a 10^6 x 10^6 film is terabytes, a 10^9-face mesh tens of gigabytes).
 HOSTILE_PEAK_BYTES = 32 << 20
 POLL_S = 0.01
+# How long a test waits for a signal it sent itself to be handled (normally well under 0.1 s).
+SIGNAL_WAIT_S = 5.0
 
 LIGHT_TOML = '[[emitters]]\nkind = "point"\nposition = [0, 3, 3]\nintensity = 10\n'
 CAMERA_TOML = '[camera]\norigin = [0, 1, 4]\ntarget = [0, 0, 0]\n[film]\nwidth = 8\nheight = 6\n'
@@ -491,13 +493,20 @@ def test_interrupt_writes_the_partial_image_and_stats_and_exits_130(tmp_path, si
 def test_stop_request_defers_the_first_signal_and_not_the_second():
     from causticl.engine import StopRequest
 
+    def wait_for(flag):
+        # The signal may reach one of the driver's threads; the main thread then runs the handler
+        # at its next check, which a loop of calls reaches and a single sleep may not.
+        deadline = time.monotonic() + SIGNAL_WAIT_S
+        while not flag() and time.monotonic() < deadline:
+            time.sleep(POLL_S)
+
     with StopRequest() as stop:
         os.kill(os.getpid(), signal.SIGINT)
-        time.sleep(0.05)  # the handler runs between bytecodes
+        wait_for(lambda: stop.requested)
         assert stop.requested
         with pytest.raises(KeyboardInterrupt):
             os.kill(os.getpid(), signal.SIGINT)
-            time.sleep(0.05)
+            wait_for(lambda: False)
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
 
 

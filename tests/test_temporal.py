@@ -3,8 +3,10 @@
 import json
 
 import numpy as np
+import pytest
 
 from causticl import cli
+from causticl.errors import InputError
 from causticl.scene import load_scene
 from causticl.scene.model import AnimationKey
 from causticl.sequence import render_sequence, scene_at
@@ -81,3 +83,19 @@ def test_sequence_cli_writes_frames_and_json_lines(tmp_path):
     assert [x["frame"] for x in lines] == [0, 1]
     for k in ("scene", "method", "width", "height", "spp", "seed", "device", "time_s", "build_s", "cache_hit", "features", "device_bytes", "manifold", "reuse", "nonfinite_samples"):
         assert k in lines[1], k
+
+
+def test_temporal_frames_run_phase1_at_their_own_rate():
+    """reuse.temporal_phase1_spp lowers phase 1's rate once the previous frame's records are
+    merged in: half the phase-1 walks of its own at 1 spp against 2 (the re-solved records of
+    the previous frame come on top)."""
+    sc = _moving_light(_ring(32, 24))
+    sc.reuse.phase1_spp, sc.reuse.temporal_phase1_spp = 2, 1
+    st = render_sequence(sc, 2, method="reuse", temporal=True, spp=1, progress=False)
+    assert [s["reuse"]["phase1_spp"] for s in st] == [2, 1]
+    fresh = [s["reuse"]["phase1"]["walks"] + s["reuse"]["phase1"]["seed_failures"] for s in st]
+    previous = st[0]["reuse"]["stored_paths"]
+    assert fresh[1] - previous <= 0.6 * fresh[0]
+    sc.reuse.temporal_phase1_spp = 3
+    with pytest.raises(InputError, match="reuse.temporal_phase1_spp"):
+        render_sequence(sc, 1, method="reuse", temporal=True, spp=1, progress=False)

@@ -254,8 +254,10 @@ inline rfloat2 RS(dsph)(rfloat3 w, rfloat3 dw, rfloat3 ex, rfloat3 ey, rfloat3 e
 #define WALK_OCCLUDED 8
 #define WALK_OTHER_SHAPE 9
 #define WALK_NUM_CAUSES 10
-// Not a failure of the walk: its solution's path would exceed max_depth (sms_core.h).
+// Not failures of the walk: its solution's path would exceed max_depth (sms_core.h); its Newton
+// prediction reached a solution the caller already holds (WalkParams.known_*).
 #define WALK_TOO_DEEP 10
+#define WALK_DUPLICATE 11
 
 inline int RS(vertex_constraint)(const RS(MVertex)* v, rfloat3 xp, rfloat3 dpp_du, rfloat3 dpp_dv, rfloat3 xn, rfloat3 dpn_du,
                                  rfloat3 dpn_dv, bool halfvector, rfloat min_seg, rfloat2* C, rfloat4* A, rfloat4* B, rfloat4* N) {
@@ -421,6 +423,11 @@ typedef struct {
     rfloat threshold;   // on the norm of every vertex's constraint
     bool halfvector;
     rfloat min_seg;     // shortest admissible segment (absolute: relative constant x scene radius)
+    // Solutions already found for this x0 (directions from x0 and chain lengths), or none.
+    const vec3* known_dir;
+    const int* known_k;
+    int known_n;
+    float known_threshold;  // same_solution's: 1 - cos of the angle between directions
 } RS(WalkParams);
 
 // After convergence: a dielectric vertex must refract and a conductor reflect, judged with the
@@ -460,6 +467,21 @@ inline bool RS(step_within_threshold)(const RS(Chain)* ch, rfloat3 x0, const rfl
     return true;
 }
 
+// Whether the Newton step dx lands the first vertex on a known solution (within the threshold
+// that tells solutions apart). Close to a regular root the prediction's error is quadratic in
+// the step, so the walk would converge to that solution, and summing it again is refused
+// anyway. Far from a root the prediction lands on a known direction only by chance, and then
+// at most a solution within the uniqueness threshold of a known one (the same, by that rule)
+// is given up for it.
+inline bool RS(predicts_known)(const RS(Chain)* ch, rfloat3 x0, const rfloat2* dx, const RS(WalkParams)* wp) {
+    if (wp->known_n == 0) return false;
+    const RS(MVertex)* v0 = &ch->v[0];
+    vec3 d = v3_normalize(RS(r3_to_f3)(v0->p - (v0->dp_du * dx[0].x + v0->dp_dv * dx[0].y) - x0));
+    for (int j = 0; j < wp->known_n; ++j)
+        if (wp->known_k[j] == ch->k && m_abs(v3_dot(d, wp->known_dir[j]) - 1.0f) < wp->known_threshold) return true;
+    return false;
+}
+
 inline bool RS(converged)(const RS(ChainSystem)* sys, int k, rfloat thr) {
     for (int i = 0; i < k; ++i)
         if (!(RS(rdot)((rfloat3)(sys->C[i].x, sys->C[i].y, RL(0.0)), (rfloat3)(sys->C[i].x, sys->C[i].y, RL(0.0))) < thr * thr)) return false;
@@ -497,6 +519,7 @@ inline int RS(walk)(const SceneData* sc, rfloat3 x0, vec3 x0_ng, int x0_prim, rf
         // passes the residual test; counting each point of it as a distinct solution
         // multiplies the (large) contribution there.
         if (small && RS(step_within_threshold)(ch, x0, dx, wp->threshold)) return RS(event_types_ok)(ch, x0, xl) ? WALK_OK : WALK_WRONG_EVENT;
+        if (RS(predicts_known)(ch, x0, dx, wp)) return WALK_DUPLICATE;
         if (it >= wp->max_iterations) return small ? WALK_SINGULAR : WALK_BUDGET;
         // This last step is still taken: it lands within rounding noise of the solution.
         at_resolution = RS(step_below_resolution)(ch, dx);

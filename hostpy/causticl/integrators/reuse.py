@@ -40,7 +40,10 @@ class ReuseIntegrator(SMSIntegrator):
             raise InputError(f"reuse.size: {rp.size} is not a power of two (the reuse range is size x size pixels)")
         if rp.phase1_spp < 1:
             raise InputError(f"reuse.phase1_spp: {rp.phase1_spp} must be at least 1")
+        if not 1 <= rp.temporal_phase1_spp <= rp.phase1_spp:
+            raise InputError(f"reuse.temporal_phase1_spp: {rp.temporal_phase1_spp} must be between 1 and reuse.phase1_spp ({rp.phase1_spp})")
         self.phase1_spp = int(rp.phase1_spp)
+        self.temporal_phase1_spp = int(rp.temporal_phase1_spp)
         super().__init__(ctx, queue, program, devscene, features, scene)
         mf = cl.mem_flags
         n = self.num_pixels
@@ -69,6 +72,11 @@ class ReuseIntegrator(SMSIntegrator):
 
     def enable_temporal(self) -> None:
         self.temporal = True
+
+    def frame_phase1_spp(self) -> int:
+        """Phase 1's sample rate this frame: lower once the previous frame's records are merged
+        in, which already hold most of the paths a full-rate phase 1 would find."""
+        return self.temporal_phase1_spp if self.temporal and self.prev is not None else self.phase1_spp
 
     def new_frame(self, scene, devscene) -> None:
         super().new_frame(scene, devscene)
@@ -120,8 +128,9 @@ class ReuseIntegrator(SMSIntegrator):
     def _record_tile(self, tile, seed: int) -> tuple[np.ndarray, np.ndarray]:
         count = tile.count
         p1_seed = np.uint32(seed ^ PHASE1_SEED_SALT)
-        slots = self.phase1_spp * SMS_REQUESTS_PER_SAMPLE
-        self.enqueue_pt(tile, 0, self.phase1_spp, int(p1_seed), center_first=True)
+        spp = self.frame_phase1_spp()
+        slots = spp * SMS_REQUESTS_PER_SAMPLE
+        self.enqueue_pt(tile, 0, spp, int(p1_seed), center_first=True)
         prev = self.previous_pool_args()
         args = [self.requests, np.int32(slots), self.config, np.float32(self.scene.reuse.dedup_threshold), *prev]
         args += [np.int32(self.scene.reuse.max_age), self.scratch, self.scratch_counts, self.stats_buf, tile.vec(), p1_seed]
@@ -230,7 +239,7 @@ class ReuseIntegrator(SMSIntegrator):
         return {
             "manifold": manifold_stats(t),
             "reuse": {
-                "phase1_spp": self.phase1_spp,
+                "phase1_spp": self.frame_phase1_spp(),
                 "size": int(self.scene.reuse.size),
                 "stored_paths": int(sum(i.stored for i in integrators)),
                 "storage_bytes": int(sum(i.storage_bytes() for i in integrators)),

@@ -44,6 +44,8 @@ STAT = {
     "reuse_empty": 23,
     "reuse_dropped": 24,
     "too_deep": 25,
+    "duplicates": 26,
+    "duplicate_iterations": 27,
 }
 FAILURE0 = 11
 # kernels/manifold/walk_impl.h WALK_* codes, in order.
@@ -70,12 +72,16 @@ def sms_config(scene) -> np.ndarray:
     return c
 
 
+def _ratio(num, den) -> float:
+    return float(num) / float(den) if den > 0 else 0.0
+
+
 def manifold_stats(totals: np.ndarray) -> dict:
     t = totals.astype(np.int64)
     walks = int(t[STAT["walks"]])
 
     def mean(num, den):
-        return float(t[STAT[num]]) / float(t[STAT[den]]) if t[STAT[den]] > 0 else 0.0
+        return _ratio(t[STAT[num]], t[STAT[den]])
 
     return {
         "walks": walks,
@@ -89,6 +95,10 @@ def manifold_stats(totals: np.ndarray) -> dict:
         "clamped": int(t[STAT["clamped"]]),
         "trial_cap_hits": int(t[STAT["trial_cap"]]),
         "too_deep": int(t[STAT["too_deep"]]),
+        # Walks of reuse's phase 2 stopped where Newton predicted a solution already found
+        # (included in walks and successes), and the iterations per walk of the others.
+        "stopped_as_duplicate": int(t[STAT["duplicates"]]),
+        "newton_iterations_mean_completed": _ratio(t[STAT["iterations"]] - t[STAT["duplicate_iterations"]], walks - t[STAT["duplicates"]]),
     }
 
 

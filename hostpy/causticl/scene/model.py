@@ -231,6 +231,10 @@ class ReuseParams:
     dedup_threshold: float = 1e-5
     temporal: bool = True
     max_age: int = 4
+    # Phase 1's sample rate in the frames of a temporal sequence after the first, at most
+    # phase1_spp: the previous frame's records, solved again, stand in for the other samples
+    # (moving-light at 2 against 1: 16 against 25 spp in 15 s per frame, and a higher RMSE).
+    temporal_phase1_spp: int = 1
     # Budget of a phase-2 walk. It starts at a recorded solution of a neighbour and converges in a
     # few steps or not at all: at 10 the plane and ring scenes keep over 99% of the solutions a
     # budget of 20 finds, for a third fewer iterations. None = sms.max_iterations.
