@@ -15,7 +15,10 @@
 // Records a pixel may collect in phase 1 (the host packs them into the frame's pool).
 #define REUSE_SCRATCH 16
 // Salt of the random stream that solves the previous frame's records again (temporal reuse).
-#define TEMPORAL_RNG_SALT 0x6a09e667u
+// The kernel's seed is already the host's phase-1 seed (frame seed ^ PHASE1_SEED_SALT), so this
+// must differ from that salt: equal, they cancelled, and record j drew the numbers of the path
+// tracer's sample j of the same pixel.
+#define TEMPORAL_RNG_SALT 0xbb67ae85u
 // Distinct starts one request gathers from its range in phase 2.
 #define REUSE_MAX_STARTS 64
 // Distinct casters one request draws offset normals for.
