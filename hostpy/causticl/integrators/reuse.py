@@ -218,9 +218,9 @@ class ReuseIntegrator(SMSIntegrator):
         cap = self.pool_capacity
         keep = np.clip(cap - self.host_offsets, 0, self.host_counts)
         self.records_truncated += int((self.host_counts - keep).sum())
-        mask = np.zeros(len(records), bool)
-        for s, k in zip(self.host_offsets[keep > 0], keep[keep > 0]):
-            mask[s : s + k] = True
+        # The pool is packed pixel by pixel: a record's index within its pixel decides.
+        within = np.arange(len(records)) - np.repeat(self.host_offsets, self.host_counts)
+        mask = within < np.repeat(keep, self.host_counts)
         self.host_counts[:] = keep
         self.host_offsets[:] = np.concatenate([[0], np.cumsum(keep)[:-1]]).astype(np.int32)
         return records[mask]
