@@ -15,8 +15,8 @@ import argparse
 import sys
 from pathlib import Path
 
-from causticl import cli
-from causticl.bench_devices import DEFAULT_SCENE
+from causticl.commands import cli
+from causticl.commands.bench_devices import DEFAULT_SCENE
 
 RESULTS = Path(__file__).resolve().parent / "results"
 

@@ -25,9 +25,9 @@ import argparse
 import numpy as np
 from common import BENCH_SIZE, print_table, reference, reference_noise, rmse_without_reference_noise, write_json
 
-from causticl.compare import trimmed_rmse
-from causticl.engine import render
-from causticl.film import rmse
+from causticl.commands.compare import trimmed_rmse
+from causticl.rendering.engine import render
+from causticl.rendering.film import rmse
 from causticl.scene import load_scene
 
 

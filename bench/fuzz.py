@@ -22,7 +22,7 @@ import traceback
 from pathlib import Path
 
 REPO = Path(__file__).resolve().parent.parent
-sys.path.insert(0, str(REPO / "tests"))
+sys.path.insert(0, str(REPO / "tests" / "support"))
 
 import fuzz_scenes as fz  # noqa: E402
 from hypothesis import HealthCheck, given, note, settings  # noqa: E402

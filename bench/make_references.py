@@ -34,11 +34,7 @@ from pathlib import Path
 import numpy as np
 
 from causticl import __version__
-from causticl.device import select_devices
-from causticl.engine import open_session, render, run_passes
-from causticl.imageio import write_image
-from causticl.kernelsrc import package_data_dir
-from causticl.report import (
+from causticl.commands.report import (
     BENCH_RESOLUTION,
     REFERENCE_SEED,
     agreement,
@@ -48,6 +44,10 @@ from causticl.report import (
     write_json,
     write_reference_meta,
 )
+from causticl.imageio import write_image
+from causticl.opencl.device import select_devices
+from causticl.paths import package_data_dir
+from causticl.rendering.engine import open_session, render, run_passes
 from causticl.scene import load_scene, scenes
 
 DEFAULT_TIME = 300.0

@@ -11,8 +11,8 @@ import argparse
 
 from common import REPO, print_table
 
-from causticl.device import list_devices, select_devices
-from causticl.engine import render
+from causticl.opencl.device import list_devices, select_devices
+from causticl.rendering.engine import render
 from causticl.scene import load_scene
 
 

@@ -10,7 +10,7 @@ import argparse
 
 from common import BENCH_SIZE, PAPER_TABLE1, print_table
 
-from causticl.engine import render
+from causticl.rendering.engine import render
 from causticl.scene import load_scene
 
 SCENES = ["ring-normalmapped", "plane", "sphere"]

@@ -28,8 +28,9 @@ import time
 
 import numpy as np
 
-from causticl import manifold, scenegpu
+from causticl import manifold
 from causticl.scene import load_scene
+from causticl.upload import scenegpu
 
 SCENES = ["ring", "ring-normalmapped", "plane", "sphere", "slab"]
 # Tightest threshold of the float64 reference walks: far below float32's reach on smooth casters;

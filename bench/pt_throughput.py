@@ -15,11 +15,11 @@ from pathlib import Path
 import numpy as np
 from common import REPO, print_table
 
-from causticl.engine import render
-from causticl.film import rmse
+from causticl.rendering.engine import render
+from causticl.rendering.film import rmse
 from causticl.scene import load_scene
 
-sys.path.insert(0, str(REPO / "tests"))
+sys.path.insert(0, str(REPO / "tests" / "support"))
 from mitsuba_oracle import mitsuba_xml_text  # noqa: E402
 
 SCENES = ["box", "gold-ring", "glass-sphere", "rough-plane"]

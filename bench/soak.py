@@ -68,7 +68,7 @@ def main(argv=None) -> int:
     ap.add_argument("--log", help="write one JSON line per frame here")
     args = ap.parse_args(argv)
 
-    from causticl.sequence import render_sequence
+    from causticl.rendering.sequence import render_sequence
 
     scene = soak_scene(args)
     log = open(args.log, "w") if args.log else None

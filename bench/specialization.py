@@ -53,7 +53,7 @@ COLD_BUILD_GOAL_S = 10.0
 def speed_case(name: str, method: str, width: int, height: int, seconds: float, rounds: int) -> list[dict]:
     import numpy as np
 
-    from causticl import engine
+    from causticl.rendering import engine
     from causticl.scene import load_scene
     from causticl.scene.chains import MAX_CHAIN_LIMIT
 
@@ -88,9 +88,10 @@ def speed_case(name: str, method: str, width: int, height: int, seconds: float, 
 # ---- builds (the worker runs in a subprocess on the cache folders it is given) ----------------
 
 def build_worker(scene_names: list[str], methods: list[str]) -> None:
-    from causticl import engine, warm
-    from causticl.clcontext import context_and_queue
-    from causticl.device import select_devices
+    from causticl.commands import warm
+    from causticl.opencl.context import context_and_queue
+    from causticl.opencl.device import select_devices
+    from causticl.rendering import engine
     from causticl.scene import load_scene
 
     dev = select_devices("cpu")[0]
@@ -177,8 +178,8 @@ def main() -> None:
     ap.add_argument("--worker", action="store_true", help=argparse.SUPPRESS)
     args = ap.parse_args()
 
-    from causticl.features import METHODS
     from causticl.scene import scenes
+    from causticl.upload.features import METHODS
 
     scene_names = scenes() if args.scenes == "all" else args.scenes.split(",")
     methods = list(METHODS) if args.methods == "all" else args.methods.split(",")
@@ -186,7 +187,7 @@ def main() -> None:
         build_worker(scene_names, methods)
         return
 
-    from causticl.device import select_devices
+    from causticl.opencl.device import select_devices
 
     print(f"device: {select_devices('cpu')[0].name}, {os.cpu_count()} cores")
     report: dict = {}

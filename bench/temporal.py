@@ -16,19 +16,19 @@ import copy
 import numpy as np
 from common import BENCH_SIZE, REFERENCES, print_table, write_json
 
-from causticl.compare import trimmed_rmse
-from causticl.engine import render
-from causticl.film import rmse
+from causticl.commands.compare import trimmed_rmse
 from causticl.imageio import read_image, write_image
+from causticl.rendering.engine import render
+from causticl.rendering.film import rmse
+from causticl.rendering.sequence import render_sequence, scene_at
 from causticl.scene import load_scene
-from causticl.sequence import render_sequence, scene_at
 
 
 def frame_reference(name, scene, frame, seconds):
     path = REFERENCES / f"{name}_{scene.width}x{scene.height}_frame{frame:03d}.exr"
     if path.exists():
         return read_image(path)
-    from causticl.sequence import frame_seed
+    from causticl.rendering.sequence import frame_seed
 
     r = render(scene_at(scene, frame), method="sms-unbiased", time=seconds, seed=frame_seed(977, frame), progress=False)
     REFERENCES.mkdir(exist_ok=True)

@@ -72,8 +72,9 @@ def run_worker(data_path: str, reps: int, with_embree: bool) -> dict:
     """causticl (and Embree) on every mesh and ray set; runs in a subprocess."""
     import pyopencl as cl
 
-    from causticl import bvh, program
-    from causticl.device import select_devices
+    from causticl.opencl import program
+    from causticl.opencl.device import select_devices
+    from causticl.upload import bvh
 
     data = np.load(data_path)
     device = select_devices("cpu")[0]
@@ -87,7 +88,7 @@ def run_worker(data_path: str, reps: int, with_embree: bool) -> dict:
         geom = bvh.build(tris)
         defines = {**bvh.device_defines(device), **geom.defines()}
         out["switches"] = sorted(defines)
-        kernel = program.build(ctx, device, ["trace_rays.cl"], defines).kernel("trace_rays")
+        kernel = program.build(ctx, device, ["passes/trace_rays.cl"], defines).kernel("trace_rays")
         gargs = geom.device_buffers(ctx)
         res: dict = {
             "build_s": geom.build_s,

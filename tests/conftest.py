@@ -9,6 +9,8 @@ import pytest
 os.environ.setdefault("CAUSTICL_CACHE_DIR", str(Path(__file__).resolve().parent.parent / ".cache" / "causticl"))
 
 REPO = Path(__file__).resolve().parent.parent
+# Helpers shared by the test folders (kernel harness, float64 references, the Mitsuba oracle).
+sys.path.insert(0, str(REPO / "tests" / "support"))
 # The SMS authors' public scene files and normal maps (BSD), kept beside the repository, not in
 # it: tests that import them are skipped, with the reason, on a clone without them.
 REFERENCE_SCENES = Path(os.environ.get("CAUSTICL_REFERENCE_SCENES", REPO.parent / "shared" / "reference-scenes"))
@@ -20,14 +22,14 @@ needs_reference_scenes = pytest.mark.skipif(
 
 @pytest.fixture(scope="session")
 def cl_device():
-    from causticl.device import select_devices
+    from causticl.opencl.device import select_devices
 
     return select_devices("cpu")[0]
 
 
 @pytest.fixture(scope="session")
 def cl_env(cl_device):
-    from causticl.clcontext import context_and_queue
+    from causticl.opencl.context import context_and_queue
 
     ctx, queue = context_and_queue(cl_device)
     return cl_device, ctx, queue

@@ -5,20 +5,19 @@
     causticl.write_image("out.exr", result.image)
 """
 
-from .cache import configure_pocl_cache
+from causticl.opencl.cache import configure_pocl_cache
 
 configure_pocl_cache()  # before anything imports pyopencl and starts PoCL
 
 __version__ = "0.1.0"
 
-from .errors import CausticlError, DeviceError, InputError  # noqa: E402
-
+from causticl.errors import CausticlError, DeviceError, InputError  # noqa: E402
 
 # The API entry points import the OpenCL stack lazily, so `import causticl` stays cheap.
 _LAZY = {
     "load_scene": ("scene", "load_scene"),
-    "render": ("engine", "render"),
-    "RenderResult": ("engine", "RenderResult"),
+    "render": ("rendering.engine", "render"),
+    "RenderResult": ("rendering.engine", "RenderResult"),
     "write_image": ("imageio", "write_image"),
     "read_image": ("imageio", "read_image"),
 }

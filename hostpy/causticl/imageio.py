@@ -8,7 +8,7 @@ from pathlib import Path
 
 import numpy as np
 
-from .errors import InputError
+from causticl.errors import InputError
 
 
 def srgb_encode(x: np.ndarray) -> np.ndarray:

@@ -13,14 +13,15 @@ from __future__ import annotations
 import numpy as np
 import pyopencl as cl
 
-from . import program, scenegpu
-from .clcontext import context_and_queue
-from .device import select_devices
-from .errors import InputError
-from .features import derive_features
-from .integrators.base import global_size
-from .integrators.sms import CAUSES  # noqa: F401  (re-exported: the failure code names)
-from .scene.model import Scene
+from causticl.errors import InputError
+from causticl.integrators.base import global_size
+from causticl.integrators.sms import CAUSES  # noqa: F401  (re-exported: the failure code names)
+from causticl.opencl import program
+from causticl.opencl.context import context_and_queue
+from causticl.opencl.device import select_devices
+from causticl.scene.model import Scene
+from causticl.upload import scenegpu
+from causticl.upload.features import derive_features
 
 _CACHE: dict = {}
 
@@ -36,7 +37,7 @@ def _prepared(scene: Scene, device, walk_fp64: bool):
         ctx, queue = context_and_queue(dev)
         host = scenegpu.host_scene(scene, features)
         built = program.build(
-            ctx, dev, ["manifold_solve.cl"], features.defines, generated={"generated/scene_args.h": scenegpu.scene_args_header(features)}
+            ctx, dev, ["passes/manifold_solve.cl"], features.defines, generated={"generated/scene_args.h": scenegpu.scene_args_header(features)}
         )
         devscene = scenegpu.upload(host, features, ctx, dev)
         _CACHE.clear()
@@ -46,7 +47,7 @@ def _prepared(scene: Scene, device, walk_fp64: bool):
 
 def caster_index(scene: Scene, caster) -> int:
     if caster is None:
-        from .scene.chains import caster_shapes
+        from causticl.scene.chains import caster_shapes
 
         cands = caster_shapes(scene)
         if len(cands) != 1:

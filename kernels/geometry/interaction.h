@@ -3,7 +3,7 @@
 #pragma once
 #include "common/math.h"
 #include "common/structs.h"
-#include "traverse.h"
+#include "geometry/traverse.h"
 
 // Buffers the differential geometry reads besides the traversal's own.
 typedef struct {

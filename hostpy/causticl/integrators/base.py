@@ -7,8 +7,8 @@ from dataclasses import dataclass
 import numpy as np
 import pyopencl as cl
 
-from ..film import Film
-from ..program import LOCAL_SIZE, BuiltProgram
+from causticl.opencl.program import LOCAL_SIZE, BuiltProgram
+from causticl.rendering.film import Film
 
 
 def global_size(n: int) -> int:
@@ -64,7 +64,7 @@ def morton_tiles(width: int, height: int, size: int) -> list[Tile]:
 class PassIntegrator:
     """A method that renders in passes of `spp` samples per pixel over a pixel range."""
 
-    entries: list[str] = ["pt.cl"]
+    entries: list[str] = ["passes/pt.cl"]
     name = "pt"
 
     def __init__(self, ctx: cl.Context, queue: cl.CommandQueue, program: BuiltProgram, devscene, features, scene):

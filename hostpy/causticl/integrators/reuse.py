@@ -10,10 +10,8 @@ from __future__ import annotations
 import numpy as np
 import pyopencl as cl
 
-from ..errors import InputError
-from ..program import LOCAL_SIZE
-from .base import global_size
-from .sms import (
+from causticl.errors import InputError
+from causticl.integrators.sms import (
     SMS_MAX_SPP_PER_LAUNCH,
     SMS_REQUESTS_PER_SAMPLE,
     SMS_STATS_N,
@@ -21,6 +19,7 @@ from .sms import (
     SMSIntegrator,
     manifold_stats,
 )
+from causticl.opencl.program import LOCAL_SIZE
 
 REUSE_SCRATCH = 16  # kernels/reuse.cl
 RECORD_BYTES = 16
@@ -32,7 +31,7 @@ TEMPORAL_POOL_HEADROOM = 3
 
 
 class ReuseIntegrator(SMSIntegrator):
-    entries = ["pt.cl", "reuse.cl"]
+    entries = ["passes/pt.cl", "passes/reuse.cl"]
 
     def __init__(self, ctx, queue, program, devscene, features, scene):
         rp = scene.reuse
@@ -99,7 +98,7 @@ class ReuseIntegrator(SMSIntegrator):
 
     @classmethod
     def pass_plan(cls, scene, features):
-        from .sms import chunk_pixels
+        from causticl.integrators.sms import chunk_pixels
 
         n = scene.width * scene.height
         chunk = chunk_pixels(n, cls.request_slots(scene))
@@ -208,7 +207,7 @@ class ReuseIntegrator(SMSIntegrator):
     def _pool_buffer(self, capacity: int) -> cl.Buffer:
         """The record pool, sized only after phase 1 has counted the records: checked against the
         device's limits like the planned buffers."""
-        from ..scenegpu import check_plan
+        from causticl.upload.scenegpu import check_plan
 
         check_plan([("reuse.pool", capacity * RECORD_BYTES)], self.program.device, [("reuse.previous_pool", capacity * RECORD_BYTES if self.prev else 0)])
         return cl.Buffer(self.ctx, cl.mem_flags.READ_WRITE, capacity * RECORD_BYTES)

@@ -7,21 +7,21 @@ from __future__ import annotations
 import numpy as np
 import pyopencl as cl
 
-from .. import structs
-from ..program import LOCAL_SIZE
-from .base import PassIntegrator, global_size
+from causticl.integrators.base import PassIntegrator
+from causticl.opencl import structs
+from causticl.opencl.program import LOCAL_SIZE
 
 structs.register(
     "SMSRequest",
     [("float4", n) for n in ("p", "ng", "ns", "ss", "wi", "beta", "base")]
     + [("int", n) for n in ("prim", "material", "depth", "sample", "pixel", "slot", "pad0", "pad1")],
-    "sms.h",
+    "integrator/sms.h",
 )
 structs.register(
     "SMSConfig",
     [("float", n) for n in ("solver_threshold", "uniqueness_threshold", "pad0", "pad1")]
     + [("int", n) for n in ("trials", "max_trials", "max_iterations", "halfvector", "twostage", "clamp_geometry", "max_depth", "reuse_max_iterations")],
-    "sms.h",
+    "integrator/sms.h",
 )
 
 # kernels/sms.h
@@ -109,7 +109,7 @@ def chunk_pixels(num_pixels: int, spp: int) -> int:
 
 
 class SMSIntegrator(PassIntegrator):
-    entries = ["pt.cl", "sms.cl"]
+    entries = ["passes/pt.cl", "passes/sms.cl"]
 
     @classmethod
     def request_slots(cls, scene) -> int:
@@ -127,7 +127,7 @@ class SMSIntegrator(PassIntegrator):
         self.stats_buf = cl.Buffer(ctx, mf.WRITE_ONLY, self.chunk * SMS_STATS_N * 4)
         self.host_stats = np.zeros((self.chunk, SMS_STATS_N), np.int32)
         self.totals = np.zeros(SMS_STATS_N, np.int64)
-        self.sms_kernel = program.kernel("sms_pass") if "sms.cl" in self.entries else None
+        self.sms_kernel = program.kernel("sms_pass") if "passes/sms.cl" in self.entries else None
 
     @classmethod
     def pass_plan(cls, scene, features):
@@ -200,7 +200,7 @@ def integrator_for(method: str):
     if method in ("sms", "sms-unbiased", "mnee"):
         return SMSIntegrator
     if method == "reuse":
-        from .reuse import ReuseIntegrator
+        from causticl.integrators.reuse import ReuseIntegrator
 
         return ReuseIntegrator
     raise ValueError(method)

@@ -1,9 +1,9 @@
 """Scene model and loaders: `load_scene` turns a built-in name, a TOML scene or a Mitsuba XML
 file into a `Scene` (causticl.scene.model)."""
 
-from .infer import describe_inference, infer_flags
-from .loader import MAX_FILM_SIDE, apply_overrides, load_scene, scenes
-from .model import AnimationKey, Camera, Emitter, Material, NormalMap, RenderSettings, ReuseParams, Scene, Shape, SMSParams, Texture
+from causticl.scene.infer import describe_inference, infer_flags
+from causticl.scene.loader import MAX_FILM_SIDE, apply_overrides, load_scene, scenes
+from causticl.scene.model import AnimationKey, Camera, Emitter, Material, NormalMap, RenderSettings, ReuseParams, Scene, Shape, SMSParams, Texture
 
 __all__ = [
     "load_scene", "scenes", "apply_overrides", "describe_inference", "infer_flags", "MAX_FILM_SIDE",

@@ -9,7 +9,7 @@ overrides the derived value.
 
 from __future__ import annotations
 
-from .model import Scene
+from causticl.scene.model import Scene
 
 MAX_CHAIN_LIMIT = 4
 
@@ -28,7 +28,7 @@ def _is_closed(shape) -> bool:
 
 
 def caster_shapes(scene: Scene) -> list[int]:
-    from ..scenegpu import shape_is_caster
+    from causticl.upload.scenegpu import shape_is_caster
 
     return [i for i, s in enumerate(scene.shapes) if shape_is_caster(s, scene) or s.bouncer]
 

@@ -19,8 +19,8 @@ import math
 
 import numpy as np
 
-from . import model
-from . import transform as tf
+from causticl.scene import model
+from causticl.scene import transform as tf
 
 # The roughest microfacet alpha still treated as a caster: SMS is shown working on glossy
 # casters up to alpha = 0.1 (the paper's roughness study uses 0.005, 0.02 and 0.1); above that the

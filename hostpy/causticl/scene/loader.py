@@ -14,8 +14,9 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
-from . import model
+from causticl import paths
+from causticl.errors import InputError
+from causticl.scene import model
 
 # Films above this many pixels per side are refused: 16384 x 16384 float4 accumulation is already
 # 4 GiB; anything larger is a typo (or a hostile file), not a render.
@@ -421,10 +422,8 @@ def validate_scene(scene: model.Scene, where: str) -> None:
 
 def scenes() -> list[str]:
     """Names of the built-in scenes (files in the package's scenes folder)."""
-    from ..kernelsrc import package_data_dir
-
     try:
-        folder = package_data_dir("scenes")
+        folder = paths.package_data_dir("scenes")
     except FileNotFoundError:
         return []
     return sorted({p.stem for p in folder.iterdir() if p.suffix in SCENE_SUFFIXES and p.is_file()})
@@ -434,10 +433,8 @@ def _find_scene_file(name_or_path) -> tuple[Path, bool]:
     """-> (path, is_builtin). A bare name (no suffix, no folder) is a built-in scene."""
     p = Path(name_or_path)
     if isinstance(name_or_path, str) and p.suffix == "" and p.name == name_or_path:
-        from ..kernelsrc import package_data_dir
-
         try:
-            folder = package_data_dir("scenes")
+            folder = paths.package_data_dir("scenes")
         except FileNotFoundError:
             folder = None
         if folder is not None:
@@ -471,7 +468,7 @@ def load_scene(
     `<default>` parameter), `textures.missing=gray` (same as missing_textures='gray': a colour
     texture file that is missing becomes constant 0.5 gray, with a warning in scene.warnings).
     """
-    from . import infer
+    from causticl.scene import infer
 
     path, _builtin = _find_scene_file(name_or_path)
     params, rest = {}, {}
@@ -492,11 +489,11 @@ def load_scene(
     # checks then refuse by name; numpy's RuntimeWarnings about it would only add noise.
     with np.errstate(over="ignore", invalid="ignore", divide="ignore", under="ignore"):
         if path.suffix.lower() == ".xml":
-            from .mitsuba_xml import parse_xml_scene
+            from causticl.scene.formats.mitsuba_xml import parse_xml_scene
 
             scene = parse_xml_scene(ctx, params)
         else:
-            from .toml_format import parse_toml_scene
+            from causticl.scene.formats.toml_format import parse_toml_scene
 
             scene = parse_toml_scene(ctx, params)
         scene.path = path

@@ -14,8 +14,8 @@ from pathlib import Path
 
 import numpy as np
 
-from ..errors import InputError
-from . import transform as tf
+from causticl.errors import InputError
+from causticl.scene import transform as tf
 
 MESH_SUFFIXES = (".obj", ".ply", ".glb", ".gltf")
 

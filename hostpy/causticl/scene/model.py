@@ -56,7 +56,7 @@ class NormalMap:
     filename: str | None = None
     data: np.ndarray | None = None
     tiles: float = 1.0
-    # Generation recipe for procedural maps (causticl.textures); kept for animation keys.
+    # Generation recipe for procedural maps (causticl.normalmaps.procedural); kept for animation keys.
     procedural: dict | None = None
     # Interpolate the map's slopes (-nx/nz, -ny/nz) rather than its raw normals: the SMS
     # reference's normalmap default (use_slopes = true).

@@ -1,0 +1,271 @@
+"""The `causticl` command line (design 5.1). Exit status: 0 done, 2 bad usage or input,
+3 device or kernel-build failure, 130 interrupted (the partial image and stats still written)."""
+
+from __future__ import annotations
+
+import argparse
+import importlib
+import json
+import math
+import signal
+import sys
+from pathlib import Path
+
+from causticl.errors import CausticlError, DeviceError, InputError
+
+EXIT_INTERRUPTED = 130
+# Modules that add subcommands of their own: each has register(subparsers), whose parsers set
+# `func` to a function(args) -> exit status.
+COMMAND_MODULES: list[str] = ["causticl.rendering.sequence", "causticl.commands.compare", "causticl.commands.bench_devices"]
+
+
+def parse_sets(items: list[str] | None) -> dict[str, str]:
+    out = {}
+    for it in items or []:
+        key, sep, value = it.partition("=")
+        if not sep or not key.strip():
+            raise InputError(f"--set {it}: expected KEY=VALUE")
+        out[key.strip()] = value.strip()
+    return out
+
+
+def _write_json(path: str, obj) -> None:
+    import os
+    import tempfile
+
+    p = Path(path)
+    p.parent.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=p.parent if str(p.parent) else ".", prefix=f".{p.name}-")
+    with os.fdopen(fd, "w") as f:
+        json.dump(obj, f, indent=2, default=_json_default)
+        f.write("\n")
+    os.replace(tmp, p)
+
+
+def _json_default(o):
+    import numpy as np
+
+    if isinstance(o, (np.integer,)):
+        return int(o)
+    if isinstance(o, (np.floating,)):
+        return float(o)
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    return str(o)
+
+
+def cmd_devices(args) -> int:
+    from causticl.opencl.device import list_devices
+
+    devs = [d.info() for d in list_devices()]
+    if args.json:
+        print(json.dumps({"devices": devs}, indent=2))
+    else:
+        for d in devs:
+            mem = d["global_mem_bytes"] / 2**30
+            print(f"{d['spec']:>5}  {d['name']}  [{d['platform']}]")
+            print(
+                f"       {d['type']}, {d['compute_units']} compute units, {mem:.1f} GiB, "
+                f"max alloc {d['max_alloc_bytes'] / 2**30:.1f} GiB, local {d['local_mem_bytes'] // 1024} KiB, "
+                f"fp64 {'yes' if d['fp64'] else 'no'}, driver {d['driver']}, {d['version']}"
+            )
+    return 0
+
+
+def cmd_scenes(args) -> int:
+    from causticl.scene import scenes
+
+    for name in scenes():
+        print(name)
+    return 0
+
+
+def _load(args):
+    from causticl.scene import load_scene
+
+    kw = {}
+    if getattr(args, "width", None):
+        kw["width"] = args.width
+    if getattr(args, "height", None):
+        kw["height"] = args.height
+    return load_scene(args.scene, allow_outside_paths=getattr(args, "allow_outside_paths", False), **kw, **parse_sets(getattr(args, "set", None)))
+
+
+def add_allow_outside_paths(parser) -> None:
+    parser.add_argument(
+        "--allow-outside-paths",
+        action="store_true",
+        help="let the scene refer to files outside its folder (absolute paths, or .. leading out of it)",
+    )
+
+
+def cmd_render(args) -> int:
+    from causticl.imageio import write_image
+    from causticl.rendering import engine as _render
+
+    scene = _load(args)
+    if args.verbose:
+        from causticl.scene.infer import describe_inference
+
+        for line in describe_inference(scene):
+            print(line, file=sys.stderr)
+    for w in scene.warnings:
+        print(f"causticl: warning: {w}", file=sys.stderr)
+    out = args.output or f"{scene.name}.exr"
+    from causticl.rendering.checkpoint import checkpoint_path
+
+    ckpt = checkpoint_path(out)
+    if args.checkpoint is not None and not (args.checkpoint >= 0 and math.isfinite(args.checkpoint)):
+        raise InputError(f"--checkpoint {args.checkpoint}: expected a number of seconds, 0 or more (0: after every pass)")
+    if args.resume and not ckpt.exists():
+        raise InputError(f"--resume: no checkpoint {ckpt} (render with --checkpoint SECONDS first)")
+    result = _render.render(
+        scene,
+        method=args.method,
+        spp=args.spp,
+        time=args.time,
+        device=args.device,
+        seed=args.seed,
+        reference=args.reference,
+        progress=not args.quiet,
+        caustics_layer=args.caustics,
+        walk_fp64=args.fp64,
+        verbose=args.verbose,
+        checkpoint=(ckpt, args.checkpoint) if args.checkpoint is not None else None,
+        resume=ckpt if args.resume else None,
+        split_devices=args.split_devices,
+    )
+    meta = {k: result.stats[k] for k in ("method", "spp", "time_s", "seed", "version", "scene")}
+    meta["device"] = result.stats["device"]["name"]
+    layers = {"caustics": result.caustic} if result.caustic is not None else None
+    write_image(out, result.image, metadata=meta, exposure=args.exposure, layers=layers if out.endswith(".exr") else None)
+    if result.caustic is not None and not out.endswith(".exr"):
+        stem = Path(out)
+        write_image(stem.with_name(stem.stem + "_caustics" + stem.suffix), result.caustic, exposure=args.exposure)
+    if args.stats:
+        _write_json(args.stats, result.stats)
+    if (args.checkpoint is not None or args.resume) and not result.interrupted and ckpt.exists():
+        ckpt.unlink()  # the finished image supersedes it
+    if not args.quiet:
+        s = result.stats
+        msg = f"{out}: {s['width']}x{s['height']}, {s['spp']} spp, {s['time_s']:.2f} s render, {s['build_s']:.2f} s build"
+        if "error" in s:
+            msg += f", RMSE {s['error']['rmse']:.5g}"
+        print(msg, file=sys.stderr)
+    return EXIT_INTERRUPTED if result.interrupted else 0
+
+
+def cmd_cache(args) -> int:
+    from causticl.opencl import cache
+
+    if args.action == "info":
+        info = cache.info()
+        print(f"path:      {info['path']}")
+        print(f"programs:  {info['programs']} ({info['program_bytes'] / 2**20:.1f} MiB)")
+        print(f"pocl:      {info['pocl_path']} ({info['pocl_files']} files, {info['pocl_bytes'] / 2**20:.1f} MiB)")
+        print(f"total:     {info['total_bytes'] / 2**20:.1f} MiB")
+        if info["pocl_in_use"] != info["pocl_path"]:
+            print(f"note:      PoCL uses POCL_CACHE_DIR={info['pocl_in_use']} (yours: neither counted nor cleared)")
+    else:
+        freed = cache.clear()
+        print(f"cleared {freed / 2**20:.1f} MiB")
+    return 0
+
+
+def cmd_warm(args) -> int:
+    from causticl.commands import warm
+
+    for name in args.scenes:
+        for line in warm.warm(name, methods=args.methods.split(","), device=args.device):
+            print(line)
+    return 0
+
+
+def build_parser() -> argparse.ArgumentParser:
+    p = argparse.ArgumentParser(prog="causticl", description="Caustics renderer (OpenCL): SMS with spatial and temporal path reuse")
+    sub = p.add_subparsers(dest="command", required=True)
+
+    d = sub.add_parser("devices", help="list OpenCL devices")
+    d.add_argument("--json", action="store_true")
+    d.set_defaults(func=cmd_devices)
+
+    s = sub.add_parser("scenes", help="list built-in scenes")
+    s.set_defaults(func=cmd_scenes)
+
+    r = sub.add_parser("render", help="render a still image")
+    r.add_argument("scene", help="built-in scene name or a .toml / Mitsuba .xml file")
+    r.add_argument("-o", "--output", help="output image (.exr linear float, .png preview)")
+    r.add_argument("--method", choices=["pt", "sms", "sms-unbiased", "mnee", "reuse"])
+    budget = r.add_mutually_exclusive_group()
+    budget.add_argument("--spp", type=int, help="samples per pixel")
+    budget.add_argument("--time", type=float, help="render time budget in seconds")
+    r.add_argument("--width", type=int)
+    r.add_argument("--height", type=int)
+    r.add_argument("--device", help="cpu, gpu, P:D, part of a name, a comma list, or all")
+    r.add_argument("--seed", type=int)
+    r.add_argument("--stats", help="write the stats JSON here")
+    r.add_argument("--reference", help="reference EXR: adds RMSE along the render to the stats")
+    r.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a scene or method parameter")
+    r.add_argument("--quiet", action="store_true")
+    r.add_argument("--verbose", action="store_true", help="print inferred tags, the feature set and the memory plan")
+    r.add_argument("--caustics", action="store_true", help="also write the caustics-only layer")
+    r.add_argument("--exposure", type=float, default=0.0, help="PNG exposure in stops")
+    r.add_argument("--fp64", action="store_true", help="float64 manifold walk (devices with cl_khr_fp64)")
+    r.add_argument("--checkpoint", type=float, metavar="SECONDS", help="save the film every SECONDS (and on interruption) beside the output")
+    r.add_argument("--resume", action="store_true", help="continue from the output's checkpoint")
+    add_allow_outside_paths(r)
+    r.add_argument("--split-devices", type=int, metavar="N", help="split each selected CPU device into N sub-devices that render together")
+    r.set_defaults(func=cmd_render)
+
+    c = sub.add_parser("cache", help="the kernel build cache")
+    c.add_argument("action", choices=["info", "clear"])
+    c.set_defaults(func=cmd_cache)
+
+    w = sub.add_parser("warm", help="build the programs of scenes ahead of time")
+    w.add_argument("scenes", nargs="+")
+    w.add_argument("--methods", default="pt,sms,reuse")
+    w.add_argument("--device")
+    w.set_defaults(func=cmd_warm)
+    for module in COMMAND_MODULES:
+        importlib.import_module(module).register(sub)
+    return p
+
+
+def _interrupt_on_sigterm() -> None:
+    # A render stopped by its job manager finishes like Ctrl-C: partial image, stats, checkpoint.
+    def handler(signum, frame):
+        raise KeyboardInterrupt
+
+    try:
+        signal.signal(signal.SIGTERM, handler)
+    except ValueError:  # not the main thread (embedded use)
+        pass
+
+
+def main(argv: list[str] | None = None) -> int:
+    parser = build_parser()
+    args = parser.parse_args(argv)
+    _interrupt_on_sigterm()
+    try:
+        return int(args.func(args) or 0)
+    except CausticlError as exc:
+        print(f"causticl: error: {exc}", file=sys.stderr)
+        return exc.exit_code
+    except KeyboardInterrupt:
+        print("causticl: interrupted", file=sys.stderr)
+        return EXIT_INTERRUPTED
+    except MemoryError:
+        print("causticl: error: out of host memory", file=sys.stderr)
+        return DeviceError.exit_code
+    except Exception as exc:
+        # A driver failure the layers below did not translate (an allocation or a launch that
+        # fails mid-render): a device failure, exit 3, one line, not a traceback.
+        if type(exc).__module__.split(".")[0] != "pyopencl":
+            raise
+        detail = " ".join(str(exc).split())
+        print(f"causticl: error: OpenCL: {type(exc).__name__}: {detail}", file=sys.stderr)
+        return DeviceError.exit_code
+
+
+if __name__ == "__main__":
+    sys.exit(main())

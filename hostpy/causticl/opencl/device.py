@@ -1,0 +1,170 @@
+"""OpenCL platforms and devices: listing, selection by the `--device` spec, CPU fission.
+
+A device spec (design 5.1) is `cpu`, `gpu`, `P:D` (platform and device index), part of a device
+name, a comma-separated list of those, or `all`. The default comes from `CAUSTICL_DEVICE`, else
+the first GPU, else the first CPU.
+"""
+
+from __future__ import annotations
+
+import os
+from dataclasses import dataclass, field
+
+import pyopencl as cl
+
+from causticl.errors import DeviceError, InputError
+
+DEVICE_ENV = "CAUSTICL_DEVICE"
+
+
+def _is_pocl(platform: cl.Platform) -> bool:
+    return "portable computing language" in platform.name.lower() or "pocl" in platform.version.lower()
+
+
+@dataclass
+class Device:
+    """One OpenCL device as causticl uses it: the handle plus what the build and plan need."""
+
+    cl_device: cl.Device
+    platform_index: int
+    device_index: int
+    sub_index: int | None = None  # set for a sub-device made by fission
+    parent: "Device | None" = field(default=None, repr=False)
+
+    @property
+    def platform(self) -> cl.Platform:
+        return self.cl_device.platform
+
+    @property
+    def name(self) -> str:
+        n = self.cl_device.name.strip()
+        return n if self.sub_index is None else f"{n} [sub {self.sub_index}]"
+
+    @property
+    def is_pocl(self) -> bool:
+        return _is_pocl(self.platform)
+
+    @property
+    def is_cpu(self) -> bool:
+        return bool(self.cl_device.type & cl.device_type.CPU)
+
+    @property
+    def is_gpu(self) -> bool:
+        return bool(self.cl_device.type & cl.device_type.GPU)
+
+    @property
+    def has_fp64(self) -> bool:
+        return "cl_khr_fp64" in self.cl_device.extensions or self.cl_device.double_fp_config != 0
+
+    @property
+    def spec(self) -> str:
+        s = f"{self.platform_index}:{self.device_index}"
+        return s if self.sub_index is None else f"{s}.{self.sub_index}"
+
+    def info(self) -> dict:
+        d = self.cl_device
+        return {
+            "spec": self.spec,
+            "name": self.name,
+            "vendor": d.vendor.strip(),
+            "platform": self.platform.name.strip(),
+            "version": d.version.strip(),
+            "driver": d.driver_version.strip(),
+            "type": cl.device_type.to_string(d.type),
+            "compute_units": int(d.max_compute_units),
+            "global_mem_bytes": int(d.global_mem_size),
+            "local_mem_bytes": int(d.local_mem_size),
+            "max_alloc_bytes": int(d.max_mem_alloc_size),
+            "max_work_group_size": int(d.max_work_group_size),
+            "fp64": self.has_fp64,
+        }
+
+    def stats_info(self) -> dict:
+        """The `device` block of the stats JSON (design 5.3)."""
+        d = self.cl_device
+        return {
+            "name": self.name,
+            "platform": self.platform.name.strip(),
+            "version": d.version.strip(),
+            "driver": d.driver_version.strip(),
+        }
+
+
+def list_devices() -> list[Device]:
+    try:
+        platforms = cl.get_platforms()
+    except cl.Error as exc:  # no ICD at all
+        raise DeviceError(f"no OpenCL platform found ({exc})") from exc
+    out: list[Device] = []
+    for pi, p in enumerate(platforms):
+        try:
+            devs = p.get_devices()
+        except cl.Error:
+            continue
+        for di, d in enumerate(devs):
+            out.append(Device(d, pi, di))
+    return out
+
+
+def _match_one(token: str, devices: list[Device]) -> list[Device]:
+    t = token.strip()
+    low = t.lower()
+    if low == "all":
+        return list(devices)
+    if low in ("cpu", "gpu"):
+        want_gpu = low == "gpu"
+        return [d for d in devices if (d.is_gpu if want_gpu else d.is_cpu)][:1]
+    if ":" in t:
+        a, _, b = t.partition(":")
+        if a.isdigit() and b.isdigit():
+            return [d for d in devices if d.platform_index == int(a) and d.device_index == int(b)]
+    return [d for d in devices if low in d.name.lower()][:1]
+
+
+def select_devices(spec: str | None = None, split_devices: int | None = None) -> list[Device]:
+    """Devices for a render, in a stable order, after optional CPU fission."""
+    devices = list_devices()
+    if not devices:
+        raise DeviceError("no OpenCL device found (is pocl-binary-distribution installed?)")
+    spec = spec or os.environ.get(DEVICE_ENV)
+    if not spec:
+        gpus = [d for d in devices if d.is_gpu]
+        chosen = gpus[:1] or [d for d in devices if d.is_cpu][:1] or devices[:1]
+    else:
+        chosen = []
+        for tok in spec.split(","):
+            if not tok.strip():
+                continue
+            found = _match_one(tok, devices)
+            if not found:
+                names = ", ".join(f"{d.spec} {d.name}" for d in devices)
+                raise InputError(f"--device: no device matches '{tok.strip()}' (available: {names})")
+            for d in found:
+                if d not in chosen:
+                    chosen.append(d)
+    if split_devices and split_devices > 1:
+        chosen = [s for d in chosen for s in (split_cpu_device(d, split_devices) if d.is_cpu else [d])]
+    return chosen
+
+
+_SUB_DEVICES: dict[tuple[int, int], list] = {}
+
+
+def split_cpu_device(device: Device, n: int) -> list[Device]:
+    """Fission of a CPU device into `n` sub-devices of equal compute units (made once per process:
+    each sub-device then keeps its context, programs and caches)."""
+    key = (device.cl_device.int_ptr, n)
+    if key in _SUB_DEVICES:
+        return [Device(s, device.platform_index, device.device_index, sub_index=i, parent=device) for i, s in enumerate(_SUB_DEVICES[key])]
+    cu = device.cl_device.max_compute_units
+    if n > cu:
+        raise InputError(f"--split-devices {n}: device '{device.name}' has only {cu} compute units")
+    per = cu // n
+    try:
+        subs = device.cl_device.create_sub_devices(
+            [cl.device_partition_property.BY_COUNTS] + [per] * n + [cl.device_partition_property.BY_COUNTS_LIST_END]
+        )
+    except cl.Error as exc:
+        raise DeviceError(f"device '{device.name}' cannot be split into {n} sub-devices ({exc})") from exc
+    _SUB_DEVICES[key] = subs
+    return [Device(s, device.platform_index, device.device_index, sub_index=i, parent=device) for i, s in enumerate(subs)]

@@ -1,0 +1,109 @@
+"""Builds OpenCL programs from `kernels/` for one device and one feature set, through the cache.
+
+The cache key holds the device name, platform and driver versions, the build options and the
+assembled source (after includes and conditionals), so that a driver update, an option change
+or a header edit each yield a new entry and a stale binary is never loaded.
+"""
+
+from __future__ import annotations
+
+import re
+import time
+from dataclasses import dataclass
+
+import pyopencl as cl
+
+from causticl.errors import DeviceError
+from causticl.opencl import cache
+from causticl.opencl.device import Device
+from causticl.opencl.kernelsrc import assemble
+
+# One work-group size for every kernel: on PoCL each new local size costs about a second of
+# native code generation on first launch, and 64 suits GPUs of every vendor.
+LOCAL_SIZE = 64
+
+_BASE_OPTIONS = ("-cl-std=CL1.2",)
+# clang prints "file:line:col: error: msg"; PoCL's log "error: file:line:col: msg".
+_ERROR_LINE = re.compile(r"^(?:error: )?([^\s:]+):(\d+):(\d+): (?:error: )?(.*)$", re.M)
+
+
+@dataclass
+class BuiltProgram:
+    program: cl.Program
+    device: Device
+    key: str
+    source: str
+    options: list[str]
+    build_s: float
+    cache_hit: bool
+    files: list[str]
+
+    def kernel(self, name: str) -> cl.Kernel:
+        # One Kernel object per name: pyopencl warns about (and pays for) repeated retrieval.
+        if not hasattr(self, "_kernels"):
+            self._kernels = {}
+        if name not in self._kernels:
+            self._kernels[name] = cl.Kernel(self.program, name)
+        return self._kernels[name]
+
+
+def device_defines(device: Device) -> dict[str, int]:
+    """Switches that depend on the device, not the scene: which math forms are fast there."""
+    d = {"LOCAL_SIZE": LOCAL_SIZE}
+    if device.is_pocl:
+        d["CAUSTICL_POCL"] = 1
+    if device.has_fp64:
+        d["CAUSTICL_HAS_FP64"] = 1
+    from causticl.upload.bvh import device_defines as traversal_defines
+
+    d.update(traversal_defines(device))
+    return d
+
+
+def first_error(log: str) -> str:
+    m = _ERROR_LINE.search(log)
+    if m:
+        return f"{m.group(1)}:{m.group(2)}: error: {m.group(4)}"
+    lines = [ln for ln in log.splitlines() if ln.strip()]
+    return lines[0] if lines else "unknown build error"
+
+
+def build(
+    context: cl.Context,
+    device: Device,
+    entries: list[str],
+    defines: dict[str, str | int],
+    use_cache: bool = True,
+    generated: dict[str, str] | None = None,
+) -> BuiltProgram:
+    all_defines = {**device_defines(device), **defines}
+    asm = assemble(entries, all_defines, generated=generated)
+    options = list(_BASE_OPTIONS) + [f"-D{k}={v}" for k, v in sorted(all_defines.items())]
+    d = device.cl_device
+    key = cache.program_key(
+        [d.name, d.vendor, d.platform.name, d.platform.version, d.driver_version, d.version, " ".join(options), asm.source]
+    )
+    t0 = time.perf_counter()
+    binary = cache.load_binary(key) if use_cache else None
+    program = None
+    cache_hit = False
+    if binary is not None:
+        try:
+            program = cl.Program(context, [d], [binary]).build(options=options)
+            cache_hit = True
+        except cl.Error:
+            program = None  # a binary the driver no longer accepts: rebuild from source
+    if program is None:
+        try:
+            program = cl.Program(context, asm.source).build(options=options, devices=[d])
+        except cl.RuntimeError as exc:
+            log = str(exc)  # pyopencl puts the build log into the message
+            raise DeviceError(f"kernel build failed for {device.name}: {first_error(log)}") from exc
+        if use_cache:
+            try:
+                bins = program.get_info(cl.program_info.BINARIES)
+                if bins and bins[0]:
+                    cache.store_binary(key, bytes(bins[0]))
+            except cl.Error:
+                pass
+    return BuiltProgram(program, device, key, asm.source, options, time.perf_counter() - t0, cache_hit, asm.files)

@@ -1,0 +1,486 @@
+"""Scene model -> the arrays kernels read, and the generated kernel argument list for them.
+
+SCENE_BUFFERS is the single list of scene buffers: it generates the C macros SCENE_ARGS and
+SCENE_INIT (kernels/scene.h includes them) and drives what the host allocates, so a buffer a
+feature does not need is neither a kernel argument nor device memory.
+"""
+
+from __future__ import annotations
+
+import math
+from dataclasses import dataclass, field
+
+import numpy as np
+import pyopencl as cl
+
+from causticl.errors import DeviceError, InputError
+from causticl.opencl import structs
+from causticl.scene.model import Scene, Shape
+from causticl.upload import bvh
+from causticl.upload.features import FeatureSet
+
+# (C parameter type, argument name, field of SceneData it fills, the feature switch it needs: None
+# for always, a name, or a tuple of names all needed)
+SCENE_BUFFERS: list[tuple[str, str, str, str | tuple[str, ...] | None]] = [
+    ("__global const ShapeInfo*", "shapes", "surf.shapes", None),
+    ("__global const AnalyticPrim*", "analytic", "surf.analytic", None),
+    ("__global const int4*", "tri_vidx", "surf.tri_vidx", "HAS_TRIANGLES"),
+    ("__global const float4*", "vert_pos", "surf.vert_pos", "HAS_TRIANGLES"),
+    ("__global const float4*", "vert_n", "surf.vert_n", "HAS_TRIANGLES"),
+    ("__global const float2*", "vert_uv", "surf.vert_uv", "HAS_TRIANGLES"),
+    ("__global const int*", "shape_tris", "shape_tris", "HAS_TRIANGLES"),
+    ("__global const float*", "shape_tri_cdf", "shape_tri_cdf", "HAS_TRIANGLES"),
+    ("__global const Material*", "materials", "materials", None),
+    ("__global const TextureInfo*", "tex_infos", "tex.infos", "HAS_TEXTURES"),
+    ("__global const float4*", "tex_texels", "tex.texels", "HAS_TEXTURES"),
+    ("__global const NormalMapInfo*", "nm_infos", "nm_infos", "HAS_NORMALMAP"),
+    ("__global const float4*", "nm_texels", "nm_texels", "HAS_NORMALMAP"),
+    # slope moments feed only the two-stage walk's LEAN sampling (kernels/sms_core.h)
+    ("__global const float4*", "nm_moments", "nm_moments", ("HAS_NORMALMAP", "SMS")),
+    ("__global const Light*", "lights", "lights", None),
+    ("__global const CameraParams*", "camera", "cam", None),
+    ("__global const SceneConsts*", "consts", "consts", None),
+]
+
+_SHAPE_KIND = {"mesh": 0, "rectangle": 1, "disk": 2, "sphere": 3, "cylinder": 4}
+_MAT_KIND = {"diffuse": 0, "conductor": 1, "roughconductor": 2, "dielectric": 3, "roughdielectric": 4}
+_LIGHT_KIND = {"area": 0, "point": 1, "directional": 2, "constant": 3}
+_TEX_KIND = {"bitmap": 0, "checker": 1, "tiles": 2}
+
+
+def buffer_needed(feat, features: FeatureSet) -> bool:
+    """Whether a SCENE_BUFFERS row's switch (None, a name or a tuple of names) is on."""
+    if feat is None:
+        return True
+    return all(features.has(f) for f in ((feat,) if isinstance(feat, str) else feat))
+
+
+def scene_args_header(features: FeatureSet) -> str:
+    rows = [r for r in SCENE_BUFFERS if buffer_needed(r[3], features)]
+    params = ", ".join(f"{ctype} {name}" for ctype, name, _, _ in rows)
+    init = " ".join(f"sc.{path} = {name};" for _, name, path, _ in rows)
+    return (
+        "#pragma once\n"
+        f"#define SCENE_ARGS GEOMETRY_ARGS, {params}\n"
+        "#define SCENE_INIT(sc) GEOMETRY_INIT(sc##_geometry); SceneData sc; sc.geom = sc##_geometry; "
+        f"{init} sc.surf.num_triangles = sc.consts->num_triangles;\n"
+    )
+
+
+def _f4(v, w: float = 0.0) -> np.ndarray:
+    a = np.asarray(v, dtype=np.float64).reshape(-1)
+    return np.array([a[0], a[1], a[2], w], dtype=np.float32)
+
+
+def _unit(v) -> np.ndarray:
+    v = np.asarray(v, dtype=np.float64)
+    n = np.linalg.norm(v)
+    return v / n if n > 0 else v
+
+
+def _orthonormal_axes(m: np.ndarray, z: np.ndarray | None = None) -> tuple[np.ndarray, np.ndarray, np.ndarray]:
+    """Unit axes of a transform's rotation (Gram-Schmidt), optionally with z imposed."""
+    z = _unit(m[:3, 2] if z is None else z)
+    x = m[:3, 0] - z * np.dot(m[:3, 0], z)
+    if np.linalg.norm(x) < 1e-12:
+        x = np.cross([0.0, 1.0, 0.0] if abs(z[1]) < 0.9 else [1.0, 0.0, 0.0], z)
+    x = _unit(x)
+    return x, np.cross(z, x), z
+
+
+def shape_is_caster(s: Shape, scene: Scene) -> bool:
+    return bool(s.caster) if s.caster is not None else scene.materials[s.material].is_specular
+
+
+def shape_is_receiver(s: Shape, scene: Scene) -> bool:
+    if s.receiver is not None:
+        return bool(s.receiver)
+    return not shape_is_caster(s, scene) and s.emitter is None
+
+
+def analytic_prim(s: Shape) -> np.ndarray:
+    """AnalyticPrim record and the area of an analytic shape."""
+    p = structs.zeros("AnalyticPrim", 1)[0]
+    m = np.asarray(s.to_world, dtype=np.float64)
+    p["kind"] = _SHAPE_KIND[s.kind]
+    if s.kind in ("rectangle", "disk"):
+        c, ax, ay = m[:3, 3], m[:3, 0], m[:3, 1]
+        minv = np.linalg.inv(m[:3, :3])
+        n = _unit(minv.T @ np.array([0.0, 0.0, 1.0]))  # normals transform by the inverse transpose
+        p["center"], p["ax"], p["ay"], p["az"] = _f4(c), _f4(ax), _f4(ay), _f4(n)
+        p["inv_x"], p["inv_y"] = _f4(minv[0]), _f4(minv[1])
+    elif s.kind == "sphere":
+        ax, ay, az = _orthonormal_axes(m)
+        p["center"] = _f4(s.center, s.radius)
+        p["ax"], p["ay"], p["az"] = _f4(ax), _f4(ay), _f4(az)
+    elif s.kind == "cylinder":
+        axis = np.asarray(s.p1, float) - np.asarray(s.p0, float)
+        length = float(np.linalg.norm(axis))
+        ax, ay, az = _orthonormal_axes(m, axis)
+        p["center"] = _f4(s.p0, s.radius)
+        p["ax"], p["ay"] = _f4(ax), _f4(ay)
+        p["az"] = _f4(az, length)
+    return p
+
+
+def analytic_area(s: Shape) -> float:
+    m = np.asarray(s.to_world, dtype=np.float64)
+    if s.kind == "rectangle":
+        return 4.0 * float(np.linalg.norm(np.cross(m[:3, 0], m[:3, 1])))
+    if s.kind == "disk":
+        return math.pi * float(np.linalg.norm(np.cross(m[:3, 0], m[:3, 1])))
+    if s.kind == "sphere":
+        return 4.0 * math.pi * s.radius**2
+    length = float(np.linalg.norm(np.asarray(s.p1, float) - np.asarray(s.p0, float)))
+    return 2.0 * math.pi * s.radius * length
+
+
+def analytic_bbox(s: Shape) -> tuple[np.ndarray, np.ndarray]:
+    m = np.asarray(s.to_world, dtype=np.float64)
+    if s.kind in ("rectangle", "disk"):
+        corners = np.array([m[:3, 3] + sx * m[:3, 0] + sy * m[:3, 1] for sx in (-1, 1) for sy in (-1, 1)])
+        return corners.min(0), corners.max(0)
+    if s.kind == "sphere":
+        c = np.asarray(s.center, float)
+        return c - s.radius, c + s.radius
+    p0, p1 = np.asarray(s.p0, float), np.asarray(s.p1, float)
+    d = _unit(p1 - p0)
+    ext = s.radius * np.sqrt(np.clip(1.0 - d * d, 0.0, 1.0))
+    return np.minimum(p0, p1) - ext, np.maximum(p0, p1) + ext
+
+
+@dataclass
+class HostScene:
+    """The scene's arrays on the host, in the order and layout the kernels expect."""
+
+    arrays: dict[str, np.ndarray]
+    triangles: np.ndarray  # (T, 3, 3) world positions, for the BVH
+    analytic: np.ndarray  # AnalyticPrim records
+    consts: np.ndarray
+    scene_radius: float
+    bbox: tuple[np.ndarray, np.ndarray]
+    warnings: list[str] = field(default_factory=list)
+
+
+def srgb_decode(x: np.ndarray) -> np.ndarray:
+    """sRGB-encoded values in [0, 1] -> linear (the inverse of imageio.srgb_encode)."""
+    x = np.clip(x, 0.0, 1.0)
+    return np.where(x <= 0.04045, x / 12.92, ((x + 0.055) / 1.055) ** 2.4)
+
+
+def bitmap_texels(t) -> np.ndarray:
+    """(H, W, 3) linear float32 texels of a bitmap texture: its `data`, else its file (sRGB
+    decoded unless raw), read here, once per upload."""
+    if t.data is not None:
+        return np.asarray(t.data, dtype=np.float32)
+    if not t.filename:
+        raise InputError("a bitmap texture has neither data nor a file name")
+    from causticl.imageio import read_image
+
+    rgb = read_image(t.filename).astype(np.float64)
+    if not t.raw:
+        rgb = srgb_decode(rgb)
+    if not np.all((rgb >= 0.0) & (rgb <= 1.0)):  # NaN included
+        raise InputError(f"texture {t.filename}: a reflectance texture's values must lie within 0..1 (found {np.nanmin(rgb):g}..{np.nanmax(rgb):g} or non-finite values)")
+    return rgb.astype(np.float32)
+
+
+def _texture_arrays(scene: Scene) -> tuple[np.ndarray, np.ndarray, dict[int, int]]:
+    infos, texels, index = [], [], {}
+    offset = 0
+    for mi, mat in enumerate(scene.materials):
+        t = mat.reflectance
+        if mat.kind != "diffuse" or t.kind == "constant":
+            continue
+        rec = structs.zeros("TextureInfo", 1)[0]
+        rec["kind"] = _TEX_KIND[t.kind]
+        rec["color0"], rec["color1"] = _f4(t.color0), _f4(t.color1)
+        uvm = np.asarray(t.uv_transform, dtype=np.float64)
+        rec["uv_row0"], rec["uv_row1"] = _f4(uvm[0]), _f4(uvm[1])
+        rec["tiles"], rec["grout"] = t.tiles, t.grout
+        rec["nearest"] = 1 if t.filter == "nearest" else 0
+        if t.kind == "bitmap":
+            data = bitmap_texels(t)
+            h, w = data.shape[:2]
+            px = np.zeros((h * w, 4), np.float32)
+            px[:, :3] = data.reshape(h * w, -1)[:, :3]
+            rec["width"], rec["height"], rec["offset"] = w, h, offset
+            texels.append(px)
+            offset += h * w
+        index[mi] = len(infos)
+        infos.append(rec)
+    tex = np.concatenate(texels) if texels else np.zeros((1, 4), np.float32)
+    return np.array(infos, dtype=structs.DTYPES["TextureInfo"]), tex, index
+
+
+def _material_array(scene: Scene, tex_index: dict[int, int], nm_index: dict[int, int]) -> np.ndarray:
+    out = structs.zeros("Material", len(scene.materials))
+    for i, m in enumerate(scene.materials):
+        r = out[i]
+        r["kind"] = _MAT_KIND[m.kind]
+        flags = 0
+        if m.twosided:
+            flags |= 1
+        if m.distribution == "ggx":
+            flags |= 2
+        if m.sample_visible:
+            flags |= 4
+        r["flags"] = flags
+        r["texture"] = tex_index.get(i, -1)
+        r["normalmap"] = nm_index.get(i, -1)
+        if m.kind == "diffuse":
+            r["color"] = _f4(m.reflectance.value if m.reflectance.kind == "constant" else [0.5, 0.5, 0.5])
+        else:
+            r["color"] = _f4(m.specular_reflectance)
+            r["color2"] = _f4(m.specular_transmittance)
+        if m.is_conductor:
+            r["eta"], r["k"] = _f4(m.eta), _f4(m.k)
+        if m.is_dielectric:
+            r["eta"] = _f4([m.int_ior / m.ext_ior] * 3)
+        r["alpha_u"], r["alpha_v"] = m.alpha_u, m.alpha_v
+    return out
+
+
+def _camera_array(scene: Scene) -> np.ndarray:
+    cam = scene.camera
+    r = structs.zeros("CameraParams", 1)
+    fw, fh = cam.width, cam.height
+    aspect = fw / fh
+    axis = cam.fov_axis
+    if axis == "smaller":
+        axis = "y" if fw > fh else "x"
+    elif axis == "larger":
+        axis = "x" if fw > fh else "y"
+    t = math.tan(math.radians(cam.fov) * 0.5)
+    if axis == "x":
+        tx, ty = t, t / aspect
+    elif axis == "y":
+        tx, ty = t * aspect, t
+    else:  # diagonal
+        diag = math.hypot(fw, fh)
+        tx, ty = t * fw / diag, t * fh / diag
+    m = np.asarray(cam.to_world, dtype=np.float64)
+    fwd = _unit(m[:3, 2])
+    up = _unit(m[:3, 1])
+    left = _unit(m[:3, 0])
+    # Mitsuba's camera space has +x to the left of the image, so the image's right is -x.
+    r["origin"] = _f4(m[:3, 3])
+    r["forward"] = _f4(fwd)
+    r["right"] = _f4(-left * tx)
+    r["up"] = _f4(up * ty)
+    r["full_width"], r["full_height"] = fw, fh
+    cx, cy = cam.crop_offset if cam.crop_size else (0, 0)
+    r["crop_x"], r["crop_y"] = cx, cy
+    r["width"], r["height"] = scene.width, scene.height
+    r["filter"] = 1 if cam.rfilter == "gaussian" else 0
+    r["filter_stddev"] = cam.filter_stddev
+    r["near_clip"], r["far_clip"] = cam.near_clip, cam.far_clip
+    return r
+
+
+def check_area_lights(scene: Scene) -> None:
+    """A scene built or edited in Python (not loaded from a file, which the loader checks) whose
+    area light names a shape that is not there would make the kernels read past the shape table."""
+    for i, e in enumerate(scene.emitters):
+        if e.kind == "area" and not (isinstance(e.shape, (int, np.integer)) and 0 <= e.shape < len(scene.shapes)):
+            raise InputError(f"emitter {i}: area light attached to shape {e.shape}, but the scene has {len(scene.shapes)} shapes")
+
+
+def host_scene(scene: Scene, features: FeatureSet, frame: int = 0, normalmap_cache: dict | None = None) -> HostScene:
+    """Every array the kernels need, laid out for them; nothing for absent features."""
+    tri_pos, tri_idx, vpos, vn, vuv = [], [], [], [], []
+    shapes = structs.zeros("ShapeInfo", len(scene.shapes))
+    analytic = []
+    shape_tris, shape_cdf = [], []
+    nv = nt = tri_list_len = 0
+    lo = np.full(3, np.inf)
+    hi = np.full(3, -np.inf)
+    check_area_lights(scene)
+    light_of_shape = {e.shape: i for i, e in enumerate(scene.emitters) if e.kind == "area"}
+    for si, s in enumerate(scene.shapes):
+        rec = shapes[si]
+        rec["kind"] = _SHAPE_KIND[s.kind]
+        rec["material"] = s.material
+        rec["emitter"] = light_of_shape.get(si, -1)
+        flags = 0
+        if s.flip_normals:
+            flags |= 1
+        if shape_is_caster(s, scene):
+            flags |= 2
+        if shape_is_receiver(s, scene):
+            flags |= 4
+        if s.bouncer:
+            flags |= 8
+        if s.kind == "mesh":
+            v = np.asarray(s.vertices, dtype=np.float64)
+            f = np.asarray(s.faces, dtype=np.int64)
+            tris = v[f]
+            tri_pos.append(tris)
+            idx = np.zeros((len(f), 4), np.int32)
+            idx[:, :3] = f + nv
+            idx[:, 3] = si
+            tri_idx.append(idx)
+            vpos.append(v)
+            if s.normals is not None:
+                flags |= 16
+                vn.append(np.asarray(s.normals, dtype=np.float64))
+            else:
+                vn.append(np.zeros_like(v))
+            if s.uvs is not None:
+                flags |= 32
+                vuv.append(np.asarray(s.uvs, dtype=np.float64))
+            else:
+                vuv.append(np.zeros((len(v), 2)))
+            areas = 0.5 * np.linalg.norm(np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0]), axis=1)
+            total = float(areas.sum())
+            cdf = np.cumsum(areas) / total if total > 0 else np.linspace(1.0 / len(f), 1.0, len(f))
+            cdf[-1] = 1.0
+            rec["prim_begin"], rec["prim_count"] = tri_list_len, len(f)
+            tri_list_len += len(f)
+            shape_tris.append(np.arange(nt, nt + len(f), dtype=np.int32))
+            shape_cdf.append(cdf.astype(np.float32))
+            rec["area"] = total
+            b0, b1 = v.min(0), v.max(0)
+            nv += len(v)
+            nt += len(f)
+        else:
+            rec["prim_begin"], rec["prim_count"] = len(analytic), 1
+            p = analytic_prim(s)
+            p["shape"] = si
+            analytic.append(p)
+            rec["area"] = analytic_area(s)
+            b0, b1 = analytic_bbox(s)
+        rec["flags"] = flags
+        rec["inv_area"] = 1.0 / rec["area"] if rec["area"] > 0 else 0.0
+        rec["bbox_min"], rec["bbox_max"] = _f4(b0), _f4(b1)
+        lo, hi = np.minimum(lo, b0), np.maximum(hi, b1)
+    for e in scene.emitters:
+        if e.kind == "point":
+            lo, hi = np.minimum(lo, e.position), np.maximum(hi, e.position)
+    radius = 0.5 * float(np.linalg.norm(hi - lo)) if np.all(np.isfinite(lo)) else 1.0
+
+    arrays: dict[str, np.ndarray] = {"shapes": shapes}
+    arrays["analytic"] = np.array(analytic, dtype=structs.DTYPES["AnalyticPrim"]) if analytic else structs.zeros("AnalyticPrim", 1)
+    triangles = np.concatenate(tri_pos) if tri_pos else np.zeros((0, 3, 3))
+    if features.has("HAS_TRIANGLES"):
+        # The switch without meshes (bench/specialization.py's everything-enabled program) gets
+        # empty arrays: upload() turns them into one-element placeholders.
+        def cat(parts, empty_shape, dtype):
+            return np.concatenate(parts).astype(dtype) if parts else np.zeros(empty_shape, dtype)
+
+        arrays["tri_vidx"] = cat(tri_idx, (0, 4), np.int32)
+        arrays["vert_pos"] = cat([np.c_[a, np.zeros(len(a))] for a in vpos], (0, 4), np.float32)
+        arrays["vert_n"] = cat([np.c_[a, np.zeros(len(a))] for a in vn], (0, 4), np.float32)
+        arrays["vert_uv"] = cat(vuv, (0, 2), np.float32)
+        arrays["shape_tris"] = cat(shape_tris, (0,), np.int32)
+        arrays["shape_tri_cdf"] = cat(shape_cdf, (0,), np.float32)
+    tex_index: dict[int, int] = {}
+    if features.has("HAS_TEXTURES"):
+        arrays["tex_infos"], arrays["tex_texels"], tex_index = _texture_arrays(scene)
+    nm_index: dict[int, int] = {}
+    if features.has("HAS_NORMALMAP"):
+        from causticl.normalmaps import convert as normalmap
+
+        arrays["nm_infos"], arrays["nm_texels"], arrays["nm_moments"], nm_index = normalmap.scene_normalmaps(scene, frame=frame, cache=normalmap_cache)
+    arrays["materials"] = _material_array(scene, tex_index, nm_index)
+
+    lights = structs.zeros("Light", len(scene.emitters))
+    env = -1
+    for i, e in enumerate(scene.emitters):
+        r = lights[i]
+        r["kind"] = _LIGHT_KIND[e.kind]
+        r["shape"] = -1 if e.shape is None else e.shape
+        r["select_pdf"] = 1.0 / len(scene.emitters)
+        r["flags"] = 1 if e.caustic else 0
+        if e.kind in ("area", "constant"):
+            r["radiance"] = _f4(e.radiance)
+        elif e.kind == "point":
+            r["radiance"], r["position"] = _f4(e.intensity), _f4(e.position)
+        else:
+            r["radiance"], r["direction"] = _f4(e.irradiance), _f4(_unit(e.direction))
+        if e.kind == "constant":
+            env = i
+    arrays["lights"] = lights
+    arrays["camera"] = _camera_array(scene)
+
+    consts = structs.zeros("SceneConsts", 1)
+    c = consts[0]
+    c["bbox_min"], c["bbox_max"] = _f4(lo), _f4(hi)
+    c["scene_radius"] = radius
+    c["num_lights"] = len(scene.emitters)
+    c["num_shapes"] = len(scene.shapes)
+    c["num_triangles"] = len(triangles)
+    c["num_analytic"] = len(analytic)
+    c["env_light"] = env
+    c["max_depth"] = scene.render.max_depth
+    c["rr_depth"] = scene.render.rr_depth
+    arrays["consts"] = consts
+    return HostScene(arrays, triangles, arrays["analytic"][: len(analytic)], consts, radius, (lo, hi))
+
+
+@dataclass
+class DeviceScene:
+    """The scene on one device: geometry buffers first (GEOMETRY_ARGS), then SCENE_BUFFERS."""
+
+    host: HostScene
+    geometry: object
+    buffers: dict[str, cl.Buffer]
+    args: list
+    plan: list[tuple[str, int]]  # (buffer name, bytes): the memory plan
+
+    @property
+    def nbytes(self) -> int:
+        return sum(b for _, b in self.plan)
+
+
+def scene_buffer_plan(host: HostScene, features: FeatureSet) -> list[tuple[str, int]]:
+    """The scene buffers' sizes, known before the BVH is built (one element for an empty one)."""
+    plan = []
+    for _, name, _, feat in SCENE_BUFFERS:
+        if buffer_needed(feat, features):
+            a = host.arrays[name]
+            plan.append((name, int(max(a.nbytes, a.dtype.itemsize))))
+    return plan
+
+
+def memory_plan(host: HostScene, geometry, features: FeatureSet) -> list[tuple[str, int]]:
+    plan = [("bvh", int(geometry.nbytes))]
+    for _, name, _, feat in SCENE_BUFFERS:
+        if buffer_needed(feat, features):
+            plan.append((name, int(host.arrays[name].nbytes)))
+    return plan
+
+
+def device_memory_limits(device) -> tuple[int, int]:
+    """(global memory, largest single allocation) of the device, in bytes."""
+    return int(device.cl_device.global_mem_size), int(device.cl_device.max_mem_alloc_size)
+
+
+def check_plan(plan: list[tuple[str, int]], device, extra: list[tuple[str, int]] = ()) -> None:
+    """Refuses a render whose buffers cannot fit, before anything is allocated."""
+    total = sum(b for _, b in plan) + sum(b for _, b in extra)
+    limit_total, limit_alloc = device_memory_limits(device)
+    for name, b in list(plan) + list(extra):
+        if b > limit_alloc:
+            raise DeviceError(
+                f"buffer '{name}' needs {b} bytes, more than the device's max allocation of {limit_alloc} bytes ({device.name})"
+            )
+    if total > limit_total:
+        raise DeviceError(f"the render needs {total} bytes of device memory, the device has {limit_total} ({device.name})")
+
+
+def upload(host: HostScene, features: FeatureSet, ctx: cl.Context, device, geometry=None) -> DeviceScene:
+    geometry = geometry or bvh.build(host.triangles, host.analytic)
+    plan = memory_plan(host, geometry, features)
+    check_plan(plan, device)
+    mf = cl.mem_flags
+    buffers: dict[str, cl.Buffer] = {}
+    args: list = list(geometry.device_buffers(ctx))
+    for _, name, _, feat in SCENE_BUFFERS:
+        if buffer_needed(feat, features):
+            a = np.ascontiguousarray(host.arrays[name])
+            if a.nbytes == 0:
+                a = np.zeros(1, dtype=a.dtype)
+            buffers[name] = cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=a)
+            args.append(buffers[name])
+    return DeviceScene(host, geometry, buffers, args, plan)

@@ -1,0 +1,212 @@
+// The path loop shared by every method. Mitsuba 3's `path` integrator is the model: emitters
+// are one-sided, max_depth counts path vertices (1 = only emitters seen directly, -1 = no
+// limit), Russian roulette starts at rr_depth with q = min(max(beta) eta^2, 0.95).
+#pragma once
+#include "scene/scene.h"
+#include "scene/lights.h"
+#ifdef SMS
+#include "integrator/sms.h"
+#endif
+
+#ifdef CAUSTICS_LAYER
+#define PASS_CAUSTIC_ARG __global float4* out_caustic,
+#else
+#define PASS_CAUSTIC_ARG
+#endif
+// tile: the pixel rectangle (x, y, w, h) of this launch, one work-item per pixel in row-major
+// order within it; outputs are indexed by work-item. center_first: sample index 0 goes through
+// the pixel centre (the reuse method's phase 1 records its shading point there).
+#define PASS_ARGS __global float4* out_rgb, __global int* out_nonfinite, PASS_CAUSTIC_ARG int4 tile, int sample_offset, int spp_pass, uint seed, int center_first
+
+inline int tile_pixel(int gid, int4 tile, int width) { return (tile.y + gid / tile.z) * width + tile.x + gid % tile.z; }
+
+// Hard cap on path vertices when max_depth is -1: Russian roulette ends paths long before it.
+#define PATH_DEPTH_CAP 1024
+
+// Caustic-layer bookkeeping: light reaching a diffuse vertex through specular casters only.
+#define CAUSTIC_NONE 0
+#define CAUSTIC_AFTER_DIFFUSE 1  // the last non-emitting vertex was diffuse (a receiver)
+#define CAUSTIC_CHAIN 2          // a diffuse vertex followed by caster vertices only
+
+typedef struct {
+    vec3 L;
+    vec3 caustic;
+} PathResult;
+
+// Where a path writes its SMS requests (receiver shading points handed to the SMS pass).
+typedef struct {
+#ifdef SMS
+    __global SMSRequest* req;  // this sample's SMS_REQUESTS_PER_SAMPLE slots
+    int pixel, sample;
+#endif
+    int unused;
+} PathCtx;
+
+#ifdef SMS
+// Receiver -> caster^k -> caustic light paths with 1 <= k <= MAX_CHAIN, starting at a vertex that
+// handed SMS a request, are SMS's to estimate (notes 5.5): the path tracer leaves them out, both
+// as emitter hits and as next-event estimation from the last caster, so they count once.
+inline bool sms_covers(const SceneData* sc, int sms_depth, bool sms_chain, int k, int light) {
+    return sms_depth >= 0 && sms_chain && k >= 1 && k <= MAX_CHAIN && light >= 0 && (sc->lights[light].flags & LIGHT_CAUSTIC);
+}
+
+// SMS chains refract at dielectrics and reflect at conductors (the walk's post-check); a path
+// that scatters otherwise at a caster (a glass surface's Fresnel reflection) is not SMS's.
+inline bool sms_event(const Material* m, bool transmits) {
+    bool dielectric = m->kind == MAT_DIELECTRIC || m->kind == MAT_ROUGHDIELECTRIC;
+    return transmits == dielectric;
+}
+
+inline void write_sms_request(PathCtx* ctx, int slot, const SurfaceHit* sh, Frame f, vec3 wi, vec3 beta, vec3 base, int material, int depth) {
+    __global SMSRequest* rq = &ctx->req[slot];
+    rq->p = v4_from3(sh->p, 0.0f);
+    rq->ng = v4_from3(sh->ng, 0.0f);
+    rq->ns = v4_from3(f.n, 0.0f);
+    rq->ss = v4_from3(f.s, 0.0f);
+    rq->wi = v4_from3(wi, 0.0f);
+    rq->beta = v4_from3(beta, 0.0f);
+    rq->base = v4_from3(base, 0.0f);
+    rq->prim = sh->prim;
+    rq->material = material;
+    rq->depth = depth;
+    rq->sample = ctx->sample;
+    rq->pixel = ctx->pixel;
+    rq->slot = slot;
+}
+#endif
+
+
+inline PathResult trace_path(const SceneData* sc, vec3 o, vec3 d, Rng* rng, PathCtx* ctx) {
+    PathResult res;
+    res.L = v3s(0.0f);
+    res.caustic = v3s(0.0f);
+    vec3 beta = v3s(1.0f);
+    float eta = 1.0f;
+    bool prev_delta = true;
+    float prev_pdf = 0.0f;
+    vec3 prev_p = o;
+    int skip = -1;
+#ifdef CAUSTICS_LAYER
+    int caustic_state = CAUSTIC_NONE;
+#endif
+    int max_depth = sc->consts->max_depth < 0 ? PATH_DEPTH_CAP : sc->consts->max_depth;
+#ifdef SMS
+    int sms_depth = -1;     // depth of the receiver whose SMS request covers the chain that follows
+    bool sms_chain = false; // every vertex after it so far may be a vertex of an SMS chain
+    int req_used = 0;
+#endif
+    for (int depth = 0;; ++depth) {
+        Hit h;
+        if (!trace_closest(&sc->geom, o, d, INF_F, skip, &h)) {
+#ifdef HAS_ENV_LIGHT
+            int e = sc->consts->env_light;
+            if (e >= 0) {
+                float w = prev_delta ? 1.0f : mis_power(prev_pdf, env_light_pdf(sc));
+                vec3 c = beta * v3_from4(sc->lights[e].radiance) * w;
+                res.L += c;
+            }
+#endif
+            break;
+        }
+        SurfaceHit sh;
+        surface_interaction(&sc->surf, o, d, &h, &sh);
+        __global const ShapeInfo* shp = &sc->surf.shapes[sh.shape];
+        bool is_caster = (shp->flags & SHAPE_CASTER) != 0;
+        bool covered = false;
+#ifdef SMS
+        covered = sms_covers(sc, sms_depth, sms_chain, depth - sms_depth - 1, shp->emitter);
+        if (sms_depth >= 0) {
+            int idx = depth - sms_depth - 1;  // position of this vertex in the chain
+            int need = idx == 0 ? SHAPE_CASTER : (SHAPE_CASTER | SHAPE_BOUNCER);
+            if (!(shp->flags & need) || idx >= MAX_CHAIN) sms_chain = false;
+        }
+#endif
+#ifdef HAS_AREA_LIGHT
+        // Only area lights are hit: every other kind has no shape.
+        if (shp->emitter >= 0 && v3_dot(sh.ng, d) < 0.0f && !covered) {
+            float w = prev_delta ? 1.0f : mis_power(prev_pdf, area_light_pdf(sc, shp->emitter, prev_p, sh.p, sh.ng));
+            vec3 c = beta * v3_from4(sc->lights[shp->emitter].radiance) * w;
+            res.L += c;
+#ifdef CAUSTICS_LAYER
+            if (caustic_state == CAUSTIC_CHAIN) res.caustic += c;
+#endif
+        }
+#endif
+        if (depth + 1 >= max_depth) break;
+#ifdef CAUSTICS_LAYER
+        // Casters and bouncers (the slab's second pane) both carry caustic chains.
+        if (shp->flags & (SHAPE_CASTER | SHAPE_BOUNCER)) {
+            if (caustic_state != CAUSTIC_NONE) caustic_state = CAUSTIC_CHAIN;
+        } else {
+            caustic_state = CAUSTIC_AFTER_DIFFUSE;
+        }
+#endif
+        Material mat = sc->materials[shp->material];
+        const Material* m = &mat;
+        Frame f = shading_frame(sc, m, &sh);
+        vec3 wi = frame_to_local(f, -d);
+        vec3 base = material_base_color(sc, m, sh.uv);
+        if (!bsdf_is_delta(m)) {
+            LightSample ls = light_sample(sc, sh.p, rng_next(rng), rng_next2(rng));
+            if (ls.pdf > 0.0f) {
+                vec3 wo = frame_to_local(f, ls.wi);
+                vec3 fv = bsdf_eval(m, base, wi, wo);
+                bool nee_covered = false;
+#ifdef SMS
+                bool nee_transmits = v3_dot(sh.ng, -d) * v3_dot(sh.ng, ls.wi) < 0.0f;
+                nee_covered = is_caster && sms_event(m, nee_transmits) && sms_covers(sc, sms_depth, sms_chain, depth - sms_depth, ls.light);
+#endif
+                if (!nee_covered && !v3_is_black(fv) && !shadow_ray_blocked(sc, sh.p, sh.ng, sh.prim, ls.wi, ls.dist)) {
+                    float w = ls.delta ? 1.0f : mis_power(ls.pdf, bsdf_pdf(m, wi, wo));
+                    vec3 c = beta * fv * ls.radiance * (w / ls.pdf);
+                    res.L += c;
+#ifdef CAUSTICS_LAYER
+                    if (caustic_state == CAUSTIC_CHAIN) res.caustic += c;
+#endif
+                }
+            }
+        } else {
+            rng_next(rng);
+            rng_next2(rng);
+        }
+#ifdef SMS
+        // Any vertex that cannot be part of a chain (neither a caster nor a bouncer) ends the
+        // chain after the last receiver; a receiver then starts a new one with its request.
+        if (!(shp->flags & (SHAPE_CASTER | SHAPE_BOUNCER))) {
+            sms_depth = -1;
+            if ((shp->flags & SHAPE_RECEIVER) && !bsdf_is_delta(m) && req_used < SMS_REQUESTS_PER_SAMPLE) {
+                write_sms_request(ctx, req_used, &sh, f, -d, beta, base, shp->material, depth);
+                req_used += 1;
+                sms_depth = depth;
+                sms_chain = true;
+            }
+        }
+#endif
+        float u_lobe = rng_next(rng);
+        BSDFSample bs = bsdf_sample(m, base, wi, u_lobe, rng_next2(rng));
+        if (bs.flags == 0 || !(v3_max_comp(bs.weight) > 0.0f)) break;
+        vec3 wo_world = frame_to_world(f, bs.wo);
+        // Shading normals (interpolated or mapped) can send a sample to the wrong side of the
+        // actual surface; such samples carry no energy in a consistent model.
+        bool transmit = (bs.flags & BSDF_TRANSMISSION) != 0;
+        float side_in = v3_dot(-d, sh.ng), side_out = v3_dot(wo_world, sh.ng);
+        if (transmit ? (side_in * side_out >= 0.0f) : (side_in * side_out <= 0.0f)) break;
+#ifdef SMS
+        if (is_caster && !sms_event(m, transmit)) sms_chain = false;
+#endif
+        beta *= bs.weight;
+        eta *= bs.eta;
+        prev_delta = (bs.flags & BSDF_DELTA) != 0;
+        prev_pdf = bs.pdf;
+        prev_p = sh.p;
+        if (depth + 1 >= sc->consts->rr_depth) {
+            float q = m_min(v3_max_comp(beta) * eta * eta, 0.95f);
+            if (rng_next(rng) >= q) break;
+            beta *= 1.0f / q;
+        }
+        o = offset_ray_origin(sh.p, sh.ng, wo_world);
+        d = wo_world;
+        skip = sh.prim;
+    }
+    return res;
+}

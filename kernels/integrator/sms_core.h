@@ -1,0 +1,414 @@
+// SMS building blocks shared by the SMS pass (sms.cl) and the reuse passes (reuse.cl): the
+// receiver context, light points, one walk from a start direction (two-stage where casters carry
+// normal maps), the contribution of a solution, and the estimators.
+#pragma once
+#include "scene/scene.h"
+#include "scene/lights.h"
+#include "integrator/sms.h"
+#include "manifold/manifold.h"
+
+typedef struct {
+    vec3 x0, ng0, wi0_local, base, beta;
+    Frame frame0;
+    int prim0, material0, depth0;
+} Receiver;
+
+inline Receiver receiver_from_request(__global const SMSRequest* rq) {
+    Receiver r;
+    r.x0 = v3_from4(rq->p);
+    r.ng0 = v3_from4(rq->ng);
+    r.frame0.n = v3_from4(rq->ns);
+    r.frame0.s = v3_from4(rq->ss);
+    r.frame0.t = v3_cross(r.frame0.n, r.frame0.s);
+    r.wi0_local = frame_to_local(r.frame0, v3_from4(rq->wi));
+    r.base = v3_from4(rq->base);
+    r.beta = v3_from4(rq->beta);
+    r.prim0 = rq->prim;
+    r.material0 = rq->material;
+    r.depth0 = rq->depth;
+    return r;
+}
+
+typedef struct {
+    vec3 p;
+    vec3 n;          // area light: its normal; point light: unused (the chain decides)
+    vec3 radiance;   // area: radiance; point: intensity
+    float weight;    // 1 / (pdf of choosing this light and this point), area measure for area lights
+    bool point;
+    bool valid;
+} LightPoint;
+
+// One point on one caustic emitter, chosen uniformly among them (notes 4.2: shared by every
+// trial and every caster of this SMS call).
+inline LightPoint sms_light_point(const SceneData* sc, Rng* rng) {
+    LightPoint lp;
+    lp.valid = false;
+    int nl = sc->consts->num_lights, ncaustic = 0;
+    for (int i = 0; i < nl; ++i) ncaustic += (sc->lights[i].flags & LIGHT_CAUSTIC) ? 1 : 0;
+    float u = rng_next(rng);
+    float2 u2 = rng_next2(rng);
+    float u_tri = rng_next(rng);
+    if (ncaustic == 0) return lp;
+    int pick = (int)(u * (float)ncaustic), j = 0, li = -1;
+    if (pick >= ncaustic) pick = ncaustic - 1;
+    for (int i = 0; i < nl; ++i) {
+        if (!(sc->lights[i].flags & LIGHT_CAUSTIC)) continue;
+        if (j++ == pick) {
+            li = i;
+            break;
+        }
+    }
+    __global const Light* L = &sc->lights[li];
+    lp.radiance = v3_from4(L->radiance);
+#ifdef HAS_POINT_LIGHT
+    if (L->kind == LIGHT_POINT) {
+        lp.p = v3_from4(L->position);
+        lp.n = v3s(0.0f);
+        lp.weight = (float)ncaustic;
+        lp.point = true;
+        lp.valid = true;
+        return lp;
+    }
+#endif
+#ifdef HAS_AREA_LIGHT
+    if (L->kind == LIGHT_AREA) {
+        PositionSample ps = sample_shape(sc, L->shape, u2, u_tri);
+        lp.p = ps.p;
+        lp.n = ps.n;
+        lp.weight = (float)ncaustic / ps.pdf_area;
+        lp.point = false;
+        lp.valid = true;
+    }
+#endif
+    return lp;
+}
+
+// The distinct solutions of one estimate, identified by direction from x0 and chain length
+// (notes 5.1); full sets take no more (never below M = SMS_MAX_SOLUTIONS trials).
+typedef struct {
+    vec3 dir[SMS_MAX_SOLUTIONS];
+    int k[SMS_MAX_SOLUTIONS];
+    int n;
+} SolutionSet;
+
+typedef struct {
+    int max_iterations;
+    float threshold;
+    float uniqueness;
+    bool halfvector;
+    bool twostage;
+    bool clamp;
+    int max_depth;
+    float min_seg;
+    // The solutions this estimate already holds, or 0: a (second-stage) walk whose Newton
+    // prediction reaches one of them stops there (WALK_DUPLICATE) instead of converging to it.
+    const SolutionSet* known;
+} WalkConfig;
+
+inline WalkConfig walk_config(const SceneData* sc, __global const SMSConfig* cfg) {
+    WalkConfig w;
+    w.max_iterations = cfg->max_iterations;
+    w.threshold = cfg->solver_threshold;
+    w.uniqueness = cfg->uniqueness_threshold;
+    w.halfvector = cfg->halfvector != 0;
+    w.twostage = cfg->twostage != 0;
+    w.clamp = cfg->clamp_geometry != 0;
+    w.max_depth = cfg->max_depth;
+    w.min_seg = WALK_MIN_SEGMENT_REL * sc->consts->scene_radius;
+    w.known = 0;
+    return w;
+}
+
+inline void stat_add(int* st, int k, int v) { st[k] += v; }
+
+// Stage-1 target slope of the two-stage walk (notes 4.3): a normal drawn from the map's slope
+// distribution (LEAN Gaussian of the whole map), as an offset normal on the smoothed surface.
+inline vec3 twostage_offset(const SceneData* sc, int material, Rng* rng) {
+#ifdef HAS_NORMALMAP
+    int map = sc->materials[material].normalmap;
+    if (map >= 0) {
+        float2 mu;
+        float4 sig;
+        nm_lean(sc->nm_infos, sc->nm_texels, sc->nm_moments, map, (float2)(0.5f, 0.5f), 1.0f, &mu, &sig);
+        // Cholesky factor of [[sxx, sxy], [sxy, syy]] (variances floored by nm_lean).
+        float l11 = m_sqrt(sig.x), l21 = sig.y / l11, l22 = m_safe_sqrt(sig.z - l21 * l21);
+        float2 u = rng_next2(rng);
+        float r = m_sqrt(-2.0f * m_log(1.0f - u.x));
+        float2 sc2 = m_sincos_2pi(u.y);
+        float g0 = r * sc2.y, g1 = r * sc2.x;
+        float sx = mu.x + l11 * g0, sy = mu.y + l21 * g0 + l22 * g1;
+        return v3_normalize(v3(-sx, -sy, 1.0f));
+    }
+#endif
+    rng_next2(rng);
+    return v3(0.0f, 0.0f, 1.0f);
+}
+
+inline bool vertex_has_normalmap(const SceneData* sc, int material) {
+#ifdef HAS_NORMALMAP
+    return sc->materials[material].normalmap >= 0;
+#else
+    return false;
+#endif
+}
+
+// One manifold walk: trace the seed chain from x0 along `dir` (its first hit must be `caster`),
+// then the two-stage walk where casters carry normal maps, else a single walk. `seed_ok` tells
+// whether Newton started at all (a seed ray that misses the caster is not a walk).
+inline int sms_walk_from(const SceneData* sc, const Receiver* rc, vec3 dir, int caster, vec3 offset0, vec3 xl, const WalkConfig* wc,
+                         bool use_twostage, Rng* rng, RS(Chain)* ch, int* st, bool* seed_ok) {
+    RS(WalkParams) wp;
+    wp.max_iterations = wc->max_iterations;
+    wp.threshold = (rfloat)wc->threshold;
+    wp.halfvector = wc->halfvector;
+    wp.min_seg = (rfloat)wc->min_seg;
+    wp.known_dir = 0;
+    wp.known_k = 0;
+    wp.known_n = 0;
+    wp.known_threshold = wc->uniqueness;
+    RS(ChainSpec) spec;
+    spec.k = 0;
+    for (int i = 0; i < MAX_CHAIN; ++i) {
+        spec.shapes[i] = -1;
+        spec.offsets[i] = (rfloat3)(RL(0.0), RL(0.0), RL(1.0));
+    }
+    spec.shapes[0] = caster;
+    spec.offsets[0] = RS(r3_from3)(offset0);
+    rfloat3 x0 = RS(r3_from3)(rc->x0), rxl = RS(r3_from3)(xl);
+    bool twostage = use_twostage && wc->twostage && vertex_has_normalmap(sc, sc->surf.shapes[caster].material);
+    if (twostage) {
+        spec.smoothing = 1.0f;
+        spec.offsets[0] = RS(r3_from3)(twostage_offset(sc, sc->surf.shapes[caster].material, rng));
+    } else {
+        spec.smoothing = 0.0f;
+    }
+    int e = RS(trace_chain)(sc, x0, rc->ng0, rc->prim0, RS(r3_from3)(dir), &spec, ch);
+    *seed_ok = e == WALK_OK;
+    if (!*seed_ok) {
+        stat_add(st, SMS_STAT_SEED_FAILURES, 1);
+        return e;
+    }
+    int it = 0;
+    if (twostage) {
+        e = RS(walk)(sc, x0, rc->ng0, rc->prim0, rxl, &spec, ch, &wp, &it);
+        stat_add(st, SMS_STAT_WALKS_STAGE1, 1);
+        stat_add(st, SMS_STAT_ITERATIONS_STAGE1, it);
+        stat_add(st, SMS_STAT_ITERATIONS, it);
+        if (e != WALK_OK) {
+            stat_add(st, SMS_STAT_WALKS, 1);
+            stat_add(st, SMS_STAT_FAILURE0 + e, 1);
+            return e;
+        }
+        // Stage 2 starts where stage 1 ended, on the full-resolution map with the true (offset)
+        // normal.
+        spec.smoothing = 0.0f;
+        spec.offsets[0] = RS(r3_from3)(offset0);
+        e = RS(trace_chain)(sc, x0, rc->ng0, rc->prim0, RS(rnormalize)(ch->v[0].p - x0), &spec, ch);
+        if (e != WALK_OK) {
+            stat_add(st, SMS_STAT_WALKS, 1);
+            stat_add(st, SMS_STAT_FAILURE0 + e, 1);
+            return e;
+        }
+    }
+    int it2 = 0;
+    if (wc->known) {
+        wp.known_dir = wc->known->dir;
+        wp.known_k = wc->known->k;
+        wp.known_n = wc->known->n;
+    }
+    e = RS(walk)(sc, x0, rc->ng0, rc->prim0, rxl, &spec, ch, &wp, &it2);
+    stat_add(st, SMS_STAT_WALKS, 1);
+    stat_add(st, SMS_STAT_WALKS_STAGE2, 1);
+    stat_add(st, SMS_STAT_ITERATIONS_STAGE2, it2);
+    stat_add(st, SMS_STAT_ITERATIONS, it2);
+    // A walk stopped on a known solution converged too: it counts as a success, and apart.
+    stat_add(st, e == WALK_OK || e == WALK_DUPLICATE ? SMS_STAT_SUCCESSES : SMS_STAT_FAILURE0 + e, 1);
+    if (e == WALK_DUPLICATE) {
+        stat_add(st, SMS_STAT_DUPLICATES, 1);
+        stat_add(st, SMS_STAT_DUPLICATE_ITERATIONS, it2);
+    }
+    // A solution whose chain would end the path past max_depth is the path tracer's to leave out
+    // too: not counted as found.
+    if (e == WALK_OK && wc->max_depth >= 0 && rc->depth0 + ch->k + 2 > wc->max_depth) {
+        stat_add(st, SMS_STAT_TOO_DEEP, 1);
+        return WALK_TOO_DEEP;
+    }
+    return e;
+}
+
+// Glossy casters (notes 4.4): one microfacet normal per SMS call and caster, drawn from
+// D(m) cos(theta_m) in the caster's shading frame, is the target of every walk on that caster
+// (the offset manifold walk); the contribution is the full BSDF times the solid-angle-to-half-
+// vector Jacobian, divided by that density. Smooth casters walk on m = n with weight 1.
+typedef struct {
+    vec3 m;       // local offset normal
+    float pdf;    // D(m) cos(theta_m); 1 for smooth casters
+    bool rough;
+} CasterOffset;
+
+inline CasterOffset caster_offset(const SceneData* sc, int caster, Rng* rng) {
+    CasterOffset co;
+    co.m = v3(0.0f, 0.0f, 1.0f);
+    co.pdf = 1.0f;
+    co.rough = false;
+    float2 u = rng_next2(rng);
+#ifdef HAS_MICROFACET
+    Material mat = sc->materials[sc->surf.shapes[caster].material];
+    if (mat.kind == MAT_ROUGHCONDUCTOR || mat.kind == MAT_ROUGHDIELECTRIC) {
+        Microfacet d = mf_from_material(&mat);
+        float pdf;
+        co.m = mf_sample_all(d, u, &pdf);
+        co.pdf = pdf;
+        co.rough = pdf > 0.0f;
+    }
+#endif
+    return co;
+}
+
+#ifdef HAS_MICROFACET
+// The first vertex of a glossy chain: f cos(theta_o) times d(omega_o)/d(m), over the density of m.
+inline vec3 glossy_vertex_weight(const SceneData* sc, const RS(MVertex)* v, vec3 wi, vec3 wo, const CasterOffset* co) {
+    Frame f;
+    f.s = RS(r3_to_f3)(v->s);
+    f.t = RS(r3_to_f3)(v->t);
+    f.n = RS(r3_to_f3)(v->n);
+    Material mat = sc->materials[v->material];
+    vec3 li = frame_to_local(f, wi), lo = frame_to_local(f, wo);
+    vec3 fv = bsdf_eval(&mat, v3s(1.0f), li, lo);
+    vec3 h = frame_to_world(f, co->m);
+    float jac;
+    if (v->eta == RL(1.0)) {
+        jac = 4.0f * m_abs(v3_dot(wo, h));
+    } else {
+        float eta = (float)v->eta;
+        if (li.z < 0.0f) eta = 1.0f / eta;  // wi inside the medium (the reference's fix a2e12d98)
+        float a = v3_dot(wi, h) + eta * v3_dot(wo, h);
+        jac = a * a / (eta * eta * m_abs(v3_dot(wo, h)));
+    }
+    return fv * (jac / co->pdf);
+}
+#endif
+
+// Specular throughput of the chain, evaluated in the direction the camera path travels: per
+// vertex the conductor's Fresnel reflectance, or a dielectric's (1 - F) with the eta_ti^2
+// radiance scaling of the path tracer's BSDF (bsdf/dielectric.h), so SMS and PT agree.
+inline vec3 chain_throughput(const SceneData* sc, const RS(Chain)* ch, vec3 x0, vec3 xl, const CasterOffset* co) {
+    vec3 T = v3s(1.0f);
+    for (int i = 0; i < ch->k; ++i) {
+        const RS(MVertex)* v = &ch->v[i];
+        vec3 p = RS(r3_to_f3)(v->p), n = RS(r3_to_f3)(v->n);
+        vec3 xp = i == 0 ? x0 : RS(r3_to_f3)(ch->v[i - 1].p);
+        vec3 wi = v3_normalize(xp - p);
+#ifdef HAS_MICROFACET
+        if (i == 0 && co->rough) {
+#if MAX_CHAIN > 1
+            vec3 xn = ch->k == 1 ? xl : RS(r3_to_f3)(ch->v[1].p);
+#else
+            vec3 xn = xl;  // one-vertex chains only: v[1] does not exist
+#endif
+            T *= glossy_vertex_weight(sc, v, wi, v3_normalize(xn - p), co);
+            continue;
+        }
+#endif
+        __global const Material* m = &sc->materials[v->material];
+        float ci = v3_dot(wi, n);
+        if (v->eta == RL(1.0)) {
+#if defined(HAS_CONDUCTOR) || defined(HAS_ROUGHCONDUCTOR)
+            if (!(ci > 0.0f)) return v3s(0.0f);  // a one-sided mirror seen from behind
+            T *= fresnel_conductor(ci, v3_from4(m->eta), v3_from4(m->k)) * v3_from4(m->color);
+#endif
+        } else {
+#if defined(HAS_DIELECTRIC) || defined(HAS_ROUGHDIELECTRIC)
+            float cos_t, eta_it, eta_ti;
+            float F = fresnel_dielectric(ci, m->eta.x, &cos_t, &eta_it, &eta_ti);
+            T *= v3_from4(m->color2) * ((1.0f - F) * eta_ti * eta_ti);
+#endif
+        }
+    }
+    return T;
+}
+
+// Contribution of a solved chain to the receiver, without the path throughput; 0 when the light
+// is occluded or faces away. *clamped is set when the geometry-term clamp applied.
+inline vec3 sms_contribution(const SceneData* sc, const Receiver* rc, const RS(Chain)* ch, const LightPoint* lp, const CasterOffset* co,
+                             const WalkConfig* wc, bool* clamped, bool* occluded) {
+    *clamped = false;
+    *occluded = false;
+    const RS(MVertex)* last = &ch->v[ch->k - 1];
+    vec3 pl = RS(r3_to_f3)(last->p);
+    vec3 to_light = lp->p - pl;
+    float dist = v3_len(to_light);
+    vec3 wl = to_light * (1.0f / dist);
+    vec3 light_n = lp->point ? -wl : lp->n;
+    if (!lp->point && !(v3_dot(lp->n, wl) < 0.0f)) return v3s(0.0f);  // one-sided emitter
+    if (shadow_ray_blocked(sc, pl, RS(r3_to_f3)(last->gn), last->prim, wl, dist)) {
+        *occluded = true;
+        return v3s(0.0f);
+    }
+    rfloat G = RS(geometry_term)(ch, RS(r3_from3)(rc->x0), RS(r3_from3)(lp->p), RS(r3_from3)(light_n), wc->halfvector, (rfloat)wc->min_seg);
+    float g = (float)G;
+    if (wc->clamp) {
+        // The reference's variance clamp: |det dx1/dx2| <= 1 in orthonormal coordinates.
+        const RS(MVertex)* v = &ch->v[0];
+        vec3 d01 = rc->x0 - RS(r3_to_f3)(v->p);
+        float r2 = v3_len2(d01);
+        float cos1 = m_abs(v3_dot(RS(r3_to_f3)(v->gn), d01)) / m_sqrt(r2);
+        float cap = cos1 / r2;
+        if (g > cap) {
+            g = cap;
+            *clamped = true;
+        }
+    }
+    vec3 d1 = v3_normalize(RS(r3_to_f3)(ch->v[0].p) - rc->x0);
+    Material m0 = sc->materials[rc->material0];
+    vec3 f0 = bsdf_eval(&m0, rc->base, rc->wi0_local, frame_to_local(rc->frame0, d1));
+    return f0 * chain_throughput(sc, ch, rc->x0, lp->p, co) * lp->radiance * (g * lp->weight);
+}
+
+// Direction from x0 to the first vertex: what identifies a solution (with the chain length).
+inline vec3 chain_direction(const Receiver* rc, const RS(Chain)* ch) { return v3_normalize(RS(r3_to_f3)(ch->v[0].p) - rc->x0); }
+
+inline bool same_solution(vec3 a, int ka, vec3 b, int kb, float threshold) { return ka == kb && m_abs(v3_dot(a, b) - 1.0f) < threshold; }
+
+inline bool solution_set_add(SolutionSet* set, vec3 d, int k, float threshold) {
+    for (int j = 0; j < set->n; ++j)
+        if (same_solution(d, k, set->dir[j], set->k[j], threshold)) return false;
+    if (set->n == SMS_MAX_SOLUTIONS) return false;
+    set->dir[set->n] = d;
+    set->k[set->n] = k;
+    set->n += 1;
+    return true;
+}
+
+// Adds a solution's contribution, with its bookkeeping.
+inline vec3 solution_contribution(const SceneData* sc, const Receiver* rc, const RS(Chain)* ch, const LightPoint* lp, const CasterOffset* co,
+                                  const WalkConfig* wc, int* st);
+
+// Start direction of a trial: toward a uniform area sample on the caster (SMS), or toward the
+// caster's bounding-box centre (conductors) / the light point (dielectrics) for MNEE (notes 4.2).
+#ifdef MNEE
+inline vec3 mnee_target(__global const ShapeInfo* shp, const SceneData* sc, vec3 xl) {
+    int kind = sc->materials[shp->material].kind;
+    bool dielectric = kind == MAT_DIELECTRIC || kind == MAT_ROUGHDIELECTRIC;
+    return dielectric ? xl : (v3_from4(shp->bbox_min) + v3_from4(shp->bbox_max)) * 0.5f;
+}
+#endif
+
+inline vec3 trial_direction(const SceneData* sc, const Receiver* rc, int caster, vec3 xl, bool mnee, Rng* rng) {
+    float2 u = rng_next2(rng);
+    float ut = rng_next(rng);
+#ifdef MNEE
+    if (mnee) return v3_normalize(mnee_target(&sc->surf.shapes[caster], sc, xl) - rc->x0);
+#endif
+    return v3_normalize(sample_shape(sc, caster, u, ut).p - rc->x0);
+}
+
+inline vec3 solution_contribution(const SceneData* sc, const Receiver* rc, const RS(Chain)* ch, const LightPoint* lp, const CasterOffset* co,
+                                  const WalkConfig* wc, int* st) {
+    bool clamped, occluded;
+    vec3 c = sms_contribution(sc, rc, ch, lp, co, wc, &clamped, &occluded);
+    stat_add(st, SMS_STAT_SOLUTIONS, 1);
+    stat_add(st, SMS_STAT_CLAMPED, clamped ? 1 : 0);
+    if (occluded) stat_add(st, SMS_STAT_FAILURE0 + WALK_OCCLUDED, 1);
+    return c;
+}
