@@ -20,8 +20,8 @@ import sys
 import numpy as np
 
 import causticl
+from causticl.scene.checks import METHODS
 
-METHODS = ("pt", "sms", "sms-unbiased", "mnee", "reuse")
 # Small enough that the 60 renders take a few minutes on two cores, large enough that the reuse
 # ranges (2^n x 2^n tiles) and the SMS chunks see more than one tile.
 WIDTH, HEIGHT, SPP, SEED = 24, 18, 2, 7

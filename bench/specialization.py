@@ -179,7 +179,7 @@ def main() -> None:
     args = ap.parse_args()
 
     from causticl.scene import scenes
-    from causticl.upload.features import METHODS
+    from causticl.scene.checks import METHODS
 
     scene_names = scenes() if args.scenes == "all" else args.scenes.split(",")
     methods = list(METHODS) if args.methods == "all" else args.methods.split(",")

@@ -9,7 +9,7 @@ from causticl.opencl.cache import configure_pocl_cache
 
 configure_pocl_cache()  # before anything imports pyopencl and starts PoCL
 
-__version__ = "0.1.0"
+from causticl.version import __version__  # noqa: E402
 
 from causticl.errors import CausticlError, DeviceError, InputError  # noqa: E402
 

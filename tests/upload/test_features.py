@@ -21,7 +21,8 @@ from causticl.opencl import cache, kernelsrc, program, structs
 from causticl.rendering import engine
 from causticl.scene import load_scene, scenes
 from causticl.upload import scenegpu
-from causticl.upload.features import METHODS, derive_features
+from causticl.scene.checks import METHODS
+from causticl.upload.features import derive_features
 
 REPO = Path(__file__).resolve().parents[2]
 SIDE = 8  # tiny images: 64 pixels, one work-group

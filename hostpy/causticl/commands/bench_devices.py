@@ -237,7 +237,7 @@ def bench_devices(scene_arg: str, settings: Settings, *, method: str = DEFAULT_M
     """Runs the bench (module docstring) and returns what --json writes."""
     import pyopencl as cl
 
-    from causticl import __version__
+    from causticl.version import __version__
     from causticl.commands.report import REFERENCE_SEED, reference_method, time_to_rmse
     from causticl.opencl import program
     from causticl.opencl.device import list_devices, select_devices

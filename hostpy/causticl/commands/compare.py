@@ -62,7 +62,7 @@ def register(subparsers) -> None:
 
 
 def parse_methods(text: str) -> list[str]:
-    from causticl.scene.loader import METHODS
+    from causticl.scene.checks import METHODS
 
     out: list[str] = []
     for m in (t.strip() for t in text.split(",")):
@@ -284,7 +284,7 @@ def _reference_label(meta: dict | None) -> str:
 
 
 def cmd_compare(args) -> int:
-    from causticl import __version__
+    from causticl.version import __version__
     from causticl.commands.cli import EXIT_INTERRUPTED, parse_sets
     from causticl.commands.report import write_json
     from causticl.imageio import write_image

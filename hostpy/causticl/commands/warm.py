@@ -23,7 +23,7 @@ from collections.abc import Iterator
 from causticl.opencl.context import context_and_queue
 from causticl.opencl.device import select_devices
 from causticl.rendering import engine
-from causticl.upload.features import METHODS
+from causticl.scene.checks import METHODS
 
 # Side of the image of the priming render: one work-group of pixels (program.LOCAL_SIZE = 64).
 WARM_SIDE = 8

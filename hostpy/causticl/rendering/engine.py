@@ -11,7 +11,7 @@ from dataclasses import dataclass, field
 
 import numpy as np
 
-from causticl import __version__
+from causticl.version import __version__
 from causticl.errors import InputError
 from causticl.opencl import program
 from causticl.opencl.context import context_and_queue

@@ -17,6 +17,7 @@ import numpy as np
 from causticl import paths
 from causticl.errors import InputError
 from causticl.scene import model
+from causticl.scene.checks import METHODS
 
 # Films above this many pixels per side are refused: 16384 x 16384 float4 accumulation is already
 # 4 GiB; anything larger is a typo (or a hostile file), not a render.
@@ -50,7 +51,6 @@ MAX_EMISSION = 1e20
 # ray offsets scaled to such magnitudes leave no precision for the geometry anyway.
 MAX_COORDINATE = 1e15
 
-METHODS = ("pt", "sms", "sms-unbiased", "mnee", "reuse")
 FOV_AXES = ("x", "y", "smaller", "larger", "diagonal")
 RFILTERS = ("box", "gaussian")
 CONSTRAINTS = ("angle", "halfvector")

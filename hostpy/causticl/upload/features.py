@@ -16,10 +16,9 @@ from __future__ import annotations
 from dataclasses import dataclass, field
 
 from causticl.errors import InputError
+from causticl.scene.checks import METHODS, SMS_METHODS
 from causticl.scene.model import Scene
 
-METHODS = ("pt", "sms", "sms-unbiased", "mnee", "reuse")
-SMS_METHODS = ("sms", "sms-unbiased", "mnee", "reuse")
 
 _SHAPE_SWITCH = {
     "mesh": "HAS_TRIANGLES",
