@@ -1,5 +1,5 @@
 """Long fuzzing run of scene files and meshes: the strategies of tests/fuzz_scenes.py (which
-tests/test_fuzz.py runs with a few fixed examples in CI) with many random examples.
+tests/scene/test_fuzz.py runs with a few fixed examples in CI) with many random examples.
 
     python bench/fuzz.py                          # 2000 examples of each kind
     python bench/fuzz.py --examples 200 --only toml,mesh

@@ -1,5 +1,5 @@
 """References for the built-in scenes, and the validation ladder that makes them trustworthy
-(design 6).
+(docs/equal-time.md describes the protocol).
 
     python bench/make_references.py [SCENE ...] [--time 300] [--quick] [--out references]
                                     [--device SPEC] [--chunks K] [--no-ladder | --ladder-only]
@@ -70,7 +70,7 @@ class Ladder:
     sms_scenes: tuple[str, ...]
 
 
-# Full: the sizes and counts of tests/test_pt_mitsuba.py and tests/test_sms_statistics.py.
+# Full: the sizes and counts of tests/integrators/test_pt_mitsuba.py and tests/integrators/test_sms_statistics.py.
 LADDER_FULL = Ladder(64, 48, runs=8, pt_spp=256, sms_spp=32, sms_scenes=("gold-ring", "rough-plane", "glass-sphere"))
 LADDER_QUICK = Ladder(32, 24, runs=6, pt_spp=64, sms_spp=8, sms_scenes=("gold-ring", "rough-plane"))
 

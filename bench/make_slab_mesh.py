@@ -35,7 +35,7 @@ from pathlib import Path
 
 import numpy as np
 
-# The reference slab (notes 7.4): front heights std 0.03, back pane z = -0.290545, x in [-1, 1],
+# The SMS reference's slab (its slab_sms.xml scene): front heights std 0.03, back pane z = -0.290545, x in [-1, 1],
 # y in [0, 2].
 HEIGHT_STD = 0.03
 BACK_Z = -0.290545

@@ -88,7 +88,7 @@ def main() -> None:
                 "mitsuba rmse": rmse(eq_mi, ref),
             }
         )
-    print(f"PT at {args.spp} spp ({args.size} wide), equal time {args.time:g} s; reference: causticl PT {args.ref_spp} spp (agreement with Mitsuba is tested in tests/test_pt_mitsuba.py)")
+    print(f"PT at {args.spp} spp ({args.size} wide), equal time {args.time:g} s; reference: causticl PT {args.ref_spp} spp (agreement with Mitsuba is tested in tests/integrators/test_pt_mitsuba.py)")
     print_table(rows, list(rows[0]))
 
 

@@ -1,4 +1,4 @@
-"""What per-scene kernel specialisation buys (design section 4), and what builds cost.
+"""What per-scene kernel specialisation buys (docs/architecture.md, feature switches), and what builds cost.
 
     python bench/specialization.py [--cases box:pt,ring:sms] [--width 160] [--height 120]
                                    [--seconds 2] [--rounds 5] [--scenes all] [--methods all]

@@ -11,12 +11,14 @@ os.environ.setdefault("CAUSTICL_CACHE_DIR", str(Path(__file__).resolve().parent.
 REPO = Path(__file__).resolve().parent.parent
 # Helpers shared by the test folders (kernel harness, float64 references, the Mitsuba oracle).
 sys.path.insert(0, str(REPO / "tests" / "support"))
-# The SMS authors' public scene files and normal maps (BSD), kept beside the repository, not in
-# it: tests that import them are skipped, with the reason, on a clone without them.
-REFERENCE_SCENES = Path(os.environ.get("CAUSTICL_REFERENCE_SCENES", REPO.parent / "shared" / "reference-scenes"))
+# The SMS authors' public scene files and normal maps (their repository's results/ scenes), which
+# this repository does not redistribute: tests that import them run where CAUSTICL_REFERENCE_SCENES
+# names their folder, and are skipped, with the reason, elsewhere.
+_REFERENCE_SCENES_ENV = os.environ.get("CAUSTICL_REFERENCE_SCENES", "")
+REFERENCE_SCENES = Path(_REFERENCE_SCENES_ENV) if _REFERENCE_SCENES_ENV else None
 needs_reference_scenes = pytest.mark.skipif(
-    not (REFERENCE_SCENES / "ring.xml").is_file(),
-    reason=f"the SMS reference scenes are not at {REFERENCE_SCENES} (set CAUSTICL_REFERENCE_SCENES)",
+    REFERENCE_SCENES is None or not (REFERENCE_SCENES / "ring.xml").is_file(),
+    reason=f"the SMS reference scenes are not at {REFERENCE_SCENES or '(unset)'} (set CAUSTICL_REFERENCE_SCENES to their folder)",
 )
 
 
