@@ -9,7 +9,10 @@ overrides the derived value.
 
 from __future__ import annotations
 
+import numpy as np
+
 from causticl.scene.model import Scene
+from causticl.scene.roles import shape_is_caster
 
 MAX_CHAIN_LIMIT = 4
 
@@ -18,8 +21,6 @@ def _is_closed(shape) -> bool:
     if shape.kind == "sphere":
         return True
     if shape.kind == "mesh" and shape.faces is not None and len(shape.faces):
-        import numpy as np
-
         f = np.asarray(shape.faces)
         edges = np.sort(np.concatenate([f[:, [0, 1]], f[:, [1, 2]], f[:, [2, 0]]]), axis=1)
         _, counts = np.unique(edges, axis=0, return_counts=True)
@@ -28,8 +29,6 @@ def _is_closed(shape) -> bool:
 
 
 def caster_shapes(scene: Scene) -> list[int]:
-    from causticl.upload.scenegpu import shape_is_caster
-
     return [i for i, s in enumerate(scene.shapes) if shape_is_caster(s, scene) or s.bouncer]
 
 

@@ -16,6 +16,7 @@ import pyopencl as cl
 from causticl.errors import DeviceError, InputError
 from causticl.opencl import structs
 from causticl.scene.model import Scene, Shape
+from causticl.scene.roles import shape_is_caster, shape_is_receiver
 from causticl.upload import bvh
 from causticl.upload.features import FeatureSet
 
@@ -86,16 +87,6 @@ def _orthonormal_axes(m: np.ndarray, z: np.ndarray | None = None) -> tuple[np.nd
         x = np.cross([0.0, 1.0, 0.0] if abs(z[1]) < 0.9 else [1.0, 0.0, 0.0], z)
     x = _unit(x)
     return x, np.cross(z, x), z
-
-
-def shape_is_caster(s: Shape, scene: Scene) -> bool:
-    return bool(s.caster) if s.caster is not None else scene.materials[s.material].is_specular
-
-
-def shape_is_receiver(s: Shape, scene: Scene) -> bool:
-    if s.receiver is not None:
-        return bool(s.receiver)
-    return not shape_is_caster(s, scene) and s.emitter is None
 
 
 def analytic_prim(s: Shape) -> np.ndarray:
