@@ -125,25 +125,9 @@ def area_weighted_normals(vertices: np.ndarray, faces: np.ndarray) -> np.ndarray
     return acc / length[:, None]
 
 
-def load_mesh(
-    path: Path | str,
-    *,
-    to_world: np.ndarray | None = None,
-    face_normals: bool = False,
-    flip_tex_coords: bool = False,
-    label: str | None = None,
-) -> MeshData:
-    """Reads a mesh file into world space. `label` names the file in messages (the path as the
-    scene wrote it). Raises InputError for a missing or unreadable file, non-finite data, no
-    faces or out-of-range indices."""
-    path = Path(path)
-    label = label or str(path)
-    if path.suffix.lower() not in MESH_SUFFIXES:
-        raise InputError(f"{label}: unsupported mesh format '{path.suffix}' (supported: {', '.join(MESH_SUFFIXES)})")
-    if not path.is_file():
-        raise InputError(f"{label}: mesh file not found (looked for {path})")
-    m = np.eye(4) if to_world is None else np.asarray(to_world, dtype=np.float64)
-
+def _gather(path: Path, label: str) -> tuple[np.ndarray, np.ndarray, np.ndarray | None, np.ndarray | None]:
+    """The file's geometries merged into one mesh in the file's space (each through its node
+    transform): vertices, faces, and the normals and uvs when every geometry has them."""
     verts, faces, norms, uvs = [], [], [], []
     have_normals, have_uvs, offset = True, True, 0
     for geom, node_matrix in _read_trimesh(path, label):
@@ -176,16 +160,50 @@ def load_mesh(
 
     if not verts or sum(len(f) for f in faces) == 0:
         raise InputError(f"{label}: the mesh has no faces")
-    vertices = np.concatenate(verts)
-    faces_all = np.concatenate(faces)
     normals = np.concatenate(norms) if have_normals and norms else None
+    uv_all = np.concatenate(uvs) if have_uvs and uvs else None
+    return np.concatenate(verts), np.concatenate(faces), normals, uv_all
+
+
+def _drop_degenerate(world_v: np.ndarray, faces: np.ndarray, label: str) -> tuple[np.ndarray, int]:
+    """The faces without the zero-area ones (see DEGENERATE_AREA_RATIO), and how many went."""
+    v0, v1, v2 = (world_v[faces[:, i]] for i in range(3))
+    twice_area = np.linalg.norm(np.cross(v1 - v0, v2 - v0), axis=1)
+    longest = np.max(np.stack([np.sum((v1 - v0) ** 2, 1), np.sum((v2 - v1) ** 2, 1), np.sum((v0 - v2) ** 2, 1)]), axis=0)
+    degenerate = ~(twice_area > DEGENERATE_AREA_RATIO * longest)
+    dropped = int(degenerate.sum())
+    faces = faces[~degenerate]
+    if len(faces) == 0:
+        raise InputError(f"{label}: all {dropped} triangles have zero area")
+    return faces, dropped
+
+
+def load_mesh(
+    path: Path | str,
+    *,
+    to_world: np.ndarray | None = None,
+    face_normals: bool = False,
+    flip_tex_coords: bool = False,
+    label: str | None = None,
+) -> MeshData:
+    """Reads a mesh file into world space. `label` names the file in messages (the path as the
+    scene wrote it). Raises InputError for a missing or unreadable file, non-finite data, no
+    faces or out-of-range indices."""
+    path = Path(path)
+    label = label or str(path)
+    if path.suffix.lower() not in MESH_SUFFIXES:
+        raise InputError(f"{label}: unsupported mesh format '{path.suffix}' (supported: {', '.join(MESH_SUFFIXES)})")
+    if not path.is_file():
+        raise InputError(f"{label}: mesh file not found (looked for {path})")
+    m = np.eye(4) if to_world is None else np.asarray(to_world, dtype=np.float64)
+
+    vertices, faces_all, normals, uv_all = _gather(path, label)
     if normals is not None:
         length = np.linalg.norm(normals, axis=1)
         bad = ~(np.isfinite(length) & (length > 0.0))
         if bad.any():
             i = int(np.flatnonzero(bad)[0])
             raise InputError(f"{label}: vertex normal {i} is zero or not finite ({normals[i].tolist()})")
-    uv_all = np.concatenate(uvs) if have_uvs and uvs else None
     if uv_all is not None:
         if not np.isfinite(uv_all).all():
             raise InputError(f"{label}: texture coordinates are not finite")
@@ -196,15 +214,7 @@ def load_mesh(
     world_v = tf.transform_point(m, vertices)
     if not np.isfinite(world_v).all():
         raise InputError(f"{label}: vertices are not finite after the shape's to_world transform")
-
-    v0, v1, v2 = (world_v[faces_all[:, i]] for i in range(3))
-    twice_area = np.linalg.norm(np.cross(v1 - v0, v2 - v0), axis=1)
-    longest = np.max(np.stack([np.sum((v1 - v0) ** 2, 1), np.sum((v2 - v1) ** 2, 1), np.sum((v0 - v2) ** 2, 1)]), axis=0)
-    degenerate = ~(twice_area > DEGENERATE_AREA_RATIO * longest)
-    dropped = int(degenerate.sum())
-    faces_all = faces_all[~degenerate]
-    if len(faces_all) == 0:
-        raise InputError(f"{label}: all {dropped} triangles have zero area")
+    faces_all, dropped = _drop_degenerate(world_v, faces_all, label)
 
     from_file = normals is not None
     if face_normals:
