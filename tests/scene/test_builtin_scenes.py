@@ -1,7 +1,8 @@
 """The built-in scenes (scenes/*.toml, *.xml): every one renders; the paper's scenes carry the
 reference files' cameras, lights, casters, receivers, materials, flags and render settings (the
-numbers of notes section 7, written out here), and their procedural normal maps and slab mesh
-have the statistics of notes sections 7.4 and 9."""
+numbers read from the scene files of the SMS reference implementation, Zeltner, Georgiev and
+Jakob 2020, written out here), and their procedural normal maps and slab mesh have the slope
+statistics of the reference textures and mesh."""
 
 from __future__ import annotations
 
@@ -21,8 +22,8 @@ from causticl.normalmaps import convert as normalmap
 from causticl.normalmaps import procedural as textures
 from causticl.paths import package_data_dir
 from causticl.scene import load_scene, scenes
+from causticl.scene.checks import LoadContext
 from causticl.scene.formats.toml_format import parse_toml_scene
-from causticl.scene.loader import LoadContext
 
 REPO = Path(__file__).resolve().parents[2]
 SCENES = REPO / "scenes"
@@ -30,7 +31,7 @@ PAPER_SCENES = ["ring", "ring-normalmapped", "plane", "sphere", "slab", "plane-r
 # The Plane and the scenes derived from it share its camera, light and caster.
 PLANE_FAMILY = ["plane", "plane-rough", "moving-light", "deforming"]
 SQRT_HALF = math.sqrt(0.5)
-# Mitsuba's IORs (notes 7.3): bk7 and air.
+# Mitsuba's IOR table entries for bk7 and air (the reference glass and its surroundings).
 BK7, AIR = 1.5046, 1.000277
 
 
@@ -78,7 +79,8 @@ def autocorr(a, d, axis):
 
 
 def seam_ratio(s, axis):
-    """Mean slope jump across the wrap edge over the mean between neighbours (notes 9)."""
+    """Mean slope jump across the wrap edge over the mean between neighbours: about 1 for a
+    tileable map, well above 1 where the wrap shows a seam."""
     edge = np.abs(np.take(s, 0, axis=axis) - np.take(s, -1, axis=axis)).mean()
     return float(edge / np.abs(np.diff(s, axis=axis)).mean())
 
@@ -121,10 +123,10 @@ def test_needs_no_files_outside_the_package(name):
             assert any(fnmatch.fnmatch(rel, p) for p in patterns), rel
 
 
-# ---- cameras (notes 7.1-7.5) --------------------------------------------------------------------
+# ---- cameras (the reference scene files' sensors) ------------------------------------------------
 
 CAMERAS = {
-    # name: origin, forward, up, fov, fov_axis, film, atol (the notes' precision)
+    # name: origin, forward, up, fov, fov_axis, film, atol (the precision the values were read to)
     "ring": ((0, 40, 40), (0, -SQRT_HALF, -SQRT_HALF), (0, SQRT_HALF, -SQRT_HALF), 28.0, "larger", (720, 540), 1e-9),
     "ring-normalmapped": ((0, 40, 40), (0, -SQRT_HALF, -SQRT_HALF), (0, SQRT_HALF, -SQRT_HALF), 28.0, "larger", (720, 540), 1e-9),
     "plane": ((-3, 40, 40), (0, -SQRT_HALF, -SQRT_HALF), (0, SQRT_HALF, -SQRT_HALF), 25.0, "smaller", (1920, 1080), 1e-9),
@@ -302,7 +304,7 @@ def test_slab_panes_and_floor():
     assert abs(v[:, 2].mean()) < 1e-6 and v[:, 2].std() == pytest.approx(0.03, rel=1e-3)
     assert (front.normals[:, 2] > 0.9).all()
     assert v[:, 2].mean() - (-0.290545) == pytest.approx(0.29, abs=0.005)  # thickness
-    # Directional slope rms about 0.13 (notes 7.4), by finite differences on the vertex grid.
+    # Directional slope rms about 0.13 (the reference slab mesh's), by finite differences on the vertex grid.
     n_side = int(round(math.sqrt(len(v))))
     h = v[:, 2].reshape(n_side, n_side)
     step = 2.0 / (n_side - 1)
@@ -371,7 +373,7 @@ def test_rough_plane_alpha_is_a_parameter():
         assert mat.alpha_u == mat.alpha_v == want
 
 
-# ---- procedural normal maps (notes 9) -----------------------------------------------------------
+# ---- procedural normal maps (statistics of the reference textures) ------------------------------
 
 
 @pytest.mark.parametrize("name", ["plane", "ring-normalmapped", "plane-rough", "moving-light", "deforming"])

@@ -16,7 +16,7 @@ from conftest import needs_reference_scenes
 from causticl.errors import InputError
 from causticl.scene import apply_overrides, load_scene, model, scenes
 from causticl.scene import ior as ior_tables
-from causticl.scene.formats.toml_format import dumps_toml, save_toml
+from causticl.scene.formats.toml_writer import dumps_toml, save_toml
 
 REPO = Path(__file__).resolve().parents[2]
 FLOOR_OBJ = """v -5 0 5

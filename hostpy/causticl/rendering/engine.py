@@ -17,7 +17,7 @@ from causticl.opencl import program
 from causticl.opencl.context import context_and_queue
 from causticl.opencl.device import select_devices
 from causticl.rendering.film import Film, relmse, rmse
-from causticl.scene import loader
+from causticl.scene import checks
 from causticl.scene.model import Scene
 from causticl.upload import scenegpu
 from causticl.upload.features import FeatureSet, derive_features
@@ -34,7 +34,7 @@ DEFAULT_SPP = 16
 PROGRESS_GROWTH = 2.0
 # Tile size under a time budget: a tenth of a second or so of the slowest method on two cores.
 TIME_TILE_PIXELS = 1 << 13
-MAX_SPP = loader.MAX_SPP  # far beyond any render; guards integer sample offsets
+MAX_SPP = checks.MAX_SPP  # far beyond any render; guards integer sample offsets
 
 
 def integrator_class(method: str, features):
@@ -182,8 +182,8 @@ def check_budget(spp, time, seed) -> None:
         raise InputError(f"--spp: {spp} is outside 1..{MAX_SPP} (the limit on samples per pixel)")
     if time is not None and not (isinstance(time, (int, float, np.number)) and time > 0 and math.isfinite(time)):
         raise InputError(f"--time: {time} is not a positive number of seconds")
-    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed <= loader.UINT32_MAX):
-        raise InputError(f"--seed: {seed} is outside 0..{loader.UINT32_MAX} (the kernels' 32-bit seed)")
+    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed <= checks.UINT32_MAX):
+        raise InputError(f"--seed: {seed} is outside 0..{checks.UINT32_MAX} (the kernels' 32-bit seed)")
 
 
 def render(

@@ -1,17 +1,15 @@
-"""causticl's TOML scene format (the user contract is docs/scene-format.md): reader and writer.
+"""Reader of causticl's TOML scene format (the user contract is docs/scene-format.md; the writer
+is causticl.scene.formats.toml_writer).
 
 The reader checks every key: an unknown or misspelt key is an InputError naming the table it is
 in (tomllib reports no positions for values, so messages name the key path instead of a line).
 Semantics are Mitsuba's (transforms, shape parameterisations, material names and defaults), so
-a Mitsuba XML scene and its TOML form load into the same Scene; `dumps_toml` writes that form.
+a Mitsuba XML scene and its TOML form load into the same Scene.
 """
 
 from __future__ import annotations
 
-import json
 import math
-import re
-from pathlib import Path
 
 import numpy as np
 import tomllib
@@ -21,7 +19,8 @@ from causticl.normalmaps.procedural import MAX_SLOPE_CORRELATION
 from causticl.scene import ior as ior_tables
 from causticl.scene import model
 from causticl.scene import transform as tf
-from causticl.scene.loader import _TYPE_WORDS, MAX_FILM_SIDE, LoadContext, _convert, _field_types, check_crop, check_film, gray_texture, one_line, role_flags
+from causticl.scene.checks import MAX_FILM_SIDE, TYPE_WORDS, LoadContext, check_crop, check_film, convert, field_types, gray_texture, role_flags
+from causticl.scene.formats.toml_tables import Table, scene_params, substitute, transform_of, vector_of
 from causticl.scene.meshes import load_mesh
 
 FORMAT_VERSION = 1
@@ -35,195 +34,6 @@ LINEAR_IMAGE_SUFFIXES = (".exr", ".hdr", ".pfm")
 DEFAULT_MATERIAL_NAME = "default"
 # Largest procedural normal-map side: the film's limit, for the same reason (memory, typos).
 MAX_NORMALMAP_SIDE = MAX_FILM_SIDE
-
-
-class _Table:
-    """A TOML table with key checking: get_* mark keys as read; finish() reports the rest."""
-
-    def __init__(self, ctx: LoadContext, data, path: str):
-        if not isinstance(data, dict):
-            raise InputError(f"{ctx.file}: {path or 'the document'} must be a table, not {type(data).__name__}")
-        self.ctx, self.data, self.path, self.read = ctx, data, path, set()
-
-    def sub(self, key: str) -> str:
-        return f"{self.path}.{key}" if self.path else key
-
-    def err(self, key: str | None, msg: str) -> InputError:
-        where = self.sub(key) if key else (self.path or "top level")
-        return InputError(one_line(f"{self.ctx.file}: {where}: {msg}"))
-
-    def has(self, key: str) -> bool:
-        return key in self.data
-
-    def raw(self, key: str, default=None):
-        self.read.add(key)
-        return self.data.get(key, default)
-
-    def number(self, key: str, default=None, *, positive: bool = False, nonnegative: bool = False):
-        v = self.raw(key, default)
-        if v is None:
-            return None
-        if isinstance(v, bool) or not isinstance(v, (int, float)) or not math.isfinite(v):
-            raise self.err(key, f"expected a finite number, got {v!r}")
-        if positive and not v > 0:
-            raise self.err(key, f"{v} must be positive")
-        if nonnegative and v < 0:
-            raise self.err(key, f"{v} must not be negative")
-        return float(v)
-
-    def integer(self, key: str, default=None, *, minimum: int | None = None):
-        v = self.raw(key, default)
-        if v is None:
-            return None
-        if isinstance(v, bool) or not isinstance(v, int):
-            raise self.err(key, f"expected an integer, got {v!r}")
-        if minimum is not None and v < minimum:
-            raise self.err(key, f"{v} must be at least {minimum}")
-        return v
-
-    def boolean(self, key: str, default=None):
-        v = self.raw(key, default)
-        if v is not None and not isinstance(v, bool):
-            raise self.err(key, f"expected true or false, got {v!r}")
-        return v
-
-    def string(self, key: str, default=None, choices=None):
-        v = self.raw(key, default)
-        if v is None:
-            return None
-        if not isinstance(v, str):
-            raise self.err(key, f"expected a string, got {v!r}")
-        if choices is not None and v not in choices:
-            raise self.err(key, f"'{v}' must be one of {', '.join(choices)}")
-        return v
-
-    def vector(self, key: str, n: int = 3, default=None) -> np.ndarray | None:
-        v = self.raw(key, default)
-        if v is None:
-            return None
-        return _vector(self, key, v, n)
-
-    def color(self, key: str, default=None) -> np.ndarray | None:
-        v = self.raw(key, default)
-        if v is None:
-            return None
-        if isinstance(v, (int, float)) and not isinstance(v, bool):
-            v = [v, v, v]
-        c = _vector(self, key, v, 3)
-        if (c < 0).any():
-            raise self.err(key, f"colour {c.tolist()} has negative components")
-        return c
-
-    def table(self, key: str) -> "_Table | None":
-        v = self.raw(key)
-        return None if v is None else _Table(self.ctx, v, self.sub(key))
-
-    def finish(self) -> None:
-        unknown = [k for k in self.data if k not in self.read]
-        if unknown:
-            raise self.err(unknown[0], f"unknown key (known here: {', '.join(sorted(self.read)) or 'none'})")
-
-
-def _vector(t: _Table, key: str, v, n: int) -> np.ndarray:
-    if not isinstance(v, list) or len(v) != n or any(isinstance(x, bool) or not isinstance(x, (int, float)) for x in v):
-        raise t.err(key, f"expected a list of {n} numbers, got {v!r}")
-    a = np.array(v, dtype=np.float64)
-    if not np.isfinite(a).all():
-        raise t.err(key, f"values must be finite, got {v!r}")
-    return a
-
-
-def _transform(t: _Table, key: str, *, uv: bool = False) -> np.ndarray | None:
-    """A list of operations in Mitsuba order (the first is applied first)."""
-    ops = t.raw(key)
-    if ops is None:
-        return None
-    if not isinstance(ops, list):
-        raise t.err(key, "expected a list of operations like [{scale = 2}, {rotate = [0, 1, 0], angle = 90}, {translate = [1, 2, 3]}]")
-    m = np.eye(4)
-    n = 2 if uv else 3
-    for i, raw in enumerate(ops):
-        op = _Table(t.ctx, raw, f"{t.sub(key)}[{i}]")
-        names = [k for k in ("translate", "scale", "rotate", "lookat", "matrix") if op.has(k)]
-        if len(names) != 1:
-            raise op.err(None, "each operation has exactly one of translate, scale, rotate, lookat, matrix")
-        name = names[0]
-        try:
-            if name == "translate":
-                v = op.vector("translate", n)
-                m = tf.translate(np.append(v, 0.0) if uv else v) @ m
-            elif name == "scale":
-                s = op.raw("scale")
-                if isinstance(s, (int, float)) and not isinstance(s, bool):
-                    v = np.full(3, float(s))
-                    if uv:
-                        v[2] = 1.0
-                else:
-                    v = _vector(op, "scale", s, n)
-                    v = np.append(v, 1.0) if uv else v
-                m = tf.scale(v) @ m
-            elif name == "rotate":
-                angle = op.number("angle")
-                if angle is None:
-                    raise op.err("angle", "rotate needs an angle in degrees")
-                m = tf.rotate(op.vector("rotate", 3), angle) @ m
-            elif name == "lookat":
-                la = op.table("lookat")
-                m = tf.lookat(la.vector("origin"), la.vector("target"), la.vector("up", default=[0, 1, 0])) @ m
-                la.finish()
-            else:
-                mv = op.raw("matrix")
-                flat = [x for row in mv for x in row] if isinstance(mv, list) and mv and isinstance(mv[0], list) else mv
-                a = _vector(op, "matrix", flat, 16).reshape(4, 4)
-                m = a @ m
-        except ValueError as e:
-            raise op.err(name, str(e)) from None
-        op.finish()
-    if not tf.is_affine(m):
-        raise t.err(key, "the transform is not affine (last row must be 0 0 0 1)")
-    return m
-
-
-# A whole string value "$name" is replaced by the [params] value `name` (Mitsuba's `$name`).
-_PARAM_REF = re.compile(r"^\$([A-Za-z_][A-Za-z0-9_]*)$")
-_PARAM_TYPES = {bool: "bool", int: "int", float: "float", str: "str"}
-
-
-def _scene_params(ctx: LoadContext, declared, given: dict) -> dict:
-    """[params] defaults overridden by the caller's values (param.NAME=VALUE), each converted to
-    its default's type. A given name the file does not declare is an error, as for XML scenes."""
-    if declared is None:
-        declared = {}
-    if not isinstance(declared, dict):
-        raise InputError(f"{ctx.file}: params must be a table of name = default value")
-    values = {}
-    for name, default in declared.items():
-        typ = _PARAM_TYPES.get(type(default))
-        if typ is None or not re.match(r"^[A-Za-z_][A-Za-z0-9_]*$", name):
-            raise InputError(f"{ctx.file}: params.{name}: a parameter is a name (letters, digits, _) with a number, boolean or string default")
-        values[name] = default
-    for name, value in given.items():
-        if name not in values:
-            raise InputError(f"param.{name}: {ctx.file} has no parameter ${name} (its parameters: {', '.join(sorted(values)) or 'none'})")
-        values[name] = _convert(f"param.{name}", value, _PARAM_TYPES[type(values[name])], False)
-    return values
-
-
-def _substitute(ctx: LoadContext, value, params: dict, path: str):
-    """`value` with every string "$name" replaced by params[name], recursively."""
-    if isinstance(value, dict):
-        return {k: _substitute(ctx, v, params, f"{path}.{k}" if path else k) for k, v in value.items()}
-    if isinstance(value, list):
-        return [_substitute(ctx, v, params, f"{path}[{i}]") for i, v in enumerate(value)]
-    if isinstance(value, str):
-        m = _PARAM_REF.match(value)
-        if m:
-            if m.group(1) not in params:
-                raise InputError(
-                    f"{ctx.file}: {path}: uses the undefined parameter ${m.group(1)} (declare it in [params] or pass param.{m.group(1)}=VALUE)"
-                )
-            return params[m.group(1)]
-    return value
 
 
 class _TomlLoader:
@@ -242,9 +52,9 @@ class _TomlLoader:
             raise InputError(f"{self.ctx.file}: not UTF-8 text ({e.reason} at byte {e.start})") from None
         except OSError as e:
             raise InputError(f"{self.ctx.file}: cannot read scene file: {e.strerror or e}") from None
-        values = _scene_params(self.ctx, data.get("params"), self.params)
-        data = {k: (v if k == "params" else _substitute(self.ctx, v, values, k)) for k, v in data.items()}
-        root = _Table(self.ctx, data, "")
+        values = scene_params(self.ctx, data.get("params"), self.params)
+        data = {k: (v if k == "params" else substitute(self.ctx, v, values, k)) for k, v in data.items()}
+        root = Table(self.ctx, data, "")
         root.raw("params")
         version = root.integer("version", FORMAT_VERSION)
         if version != FORMAT_VERSION:
@@ -258,29 +68,29 @@ class _TomlLoader:
         mats = root.table("materials")
         if mats is not None:
             for name in mats.data:
-                self._material(name, _Table(self.ctx, mats.raw(name), f"materials.{name}"))
+                self._material(name, Table(self.ctx, mats.raw(name), f"materials.{name}"))
             mats.finish()
         shapes = root.raw("shapes", [])
         if not isinstance(shapes, list):
             raise root.err("shapes", "expected an array of tables ([[shapes]])")
         for i, raw in enumerate(shapes):
-            self._shape(_Table(self.ctx, raw, f"shapes[{i}]"))
+            self._shape(Table(self.ctx, raw, f"shapes[{i}]"))
         emitters = root.raw("emitters", [])
         if not isinstance(emitters, list):
             raise root.err("emitters", "expected an array of tables ([[emitters]])")
         for i, raw in enumerate(emitters):
-            self._emitter(_Table(self.ctx, raw, f"emitters[{i}]"))
+            self._emitter(Table(self.ctx, raw, f"emitters[{i}]"))
         anim = root.raw("animation", [])
         if not isinstance(anim, list):
             raise root.err("animation", "expected an array of tables ([[animation]])")
         for i, raw in enumerate(anim):
-            self._animation(_Table(self.ctx, raw, f"animation[{i}]"))
+            self._animation(Table(self.ctx, raw, f"animation[{i}]"))
         root.finish()
         return self.scene
 
     # -- parameters ----------------------------------------------------------------------------
-    def _params(self, t: _Table, section: str, target) -> None:
-        types = _field_types(target)
+    def _params(self, t: Table, section: str, target) -> None:
+        types = field_types(target)
         for key in list(t.data):
             if key not in types:
                 raise t.err(key, f"unknown key (known in [{section}]: {', '.join(sorted(types))})")
@@ -290,11 +100,11 @@ class _TomlLoader:
                 typ in ("int", "float") and isinstance(value, (int, float)) and not isinstance(value, bool)
             )
             if not ok or (typ == "int" and not isinstance(value, int)):
-                raise t.err(key, f"expected {_TYPE_WORDS[typ]}, got {value!r}")
-            setattr(target, key, _convert(f"{section}.{key}", value, typ, optional))
+                raise t.err(key, f"expected {TYPE_WORDS[typ]}, got {value!r}")
+            setattr(target, key, convert(f"{section}.{key}", value, typ, optional))
 
     # -- camera --------------------------------------------------------------------------------
-    def _camera(self, t: _Table | None, film: _Table | None) -> None:
+    def _camera(self, t: Table | None, film: Table | None) -> None:
         cam = self.scene.camera
         if t is not None:
             forms = [k for k in ("origin", "transform", "matrix") if t.has(k)]
@@ -304,11 +114,11 @@ class _TomlLoader:
                 if t.has("origin"):
                     cam.to_world = tf.lookat(t.vector("origin"), t.vector("target", default=[0, 0, 0]), t.vector("up", default=[0, 1, 0]))
                 elif t.has("transform"):
-                    cam.to_world = _transform(t, "transform")
+                    cam.to_world = transform_of(t, "transform")
                 elif t.has("matrix"):
                     mv = t.raw("matrix")
                     flat = [x for row in mv for x in row] if isinstance(mv, list) and mv and isinstance(mv[0], list) else mv
-                    cam.to_world = _vector(t, "matrix", flat, 16).reshape(4, 4)
+                    cam.to_world = vector_of(t, "matrix", flat, 16).reshape(4, 4)
             except ValueError as e:
                 raise t.err(forms[0] if forms else None, str(e)) from None
             if not tf.is_affine(cam.to_world) or abs(np.linalg.det(cam.to_world[:3, :3])) == 0.0:
@@ -339,7 +149,7 @@ class _TomlLoader:
             film.finish()
 
     # -- materials -----------------------------------------------------------------------------
-    def _material(self, name: str, t: _Table) -> None:
+    def _material(self, name: str, t: Table) -> None:
         kind = t.string("kind", choices=MATERIAL_KINDS)
         if kind is None:
             raise t.err("kind", f"missing (one of {', '.join(MATERIAL_KINDS)})")
@@ -386,7 +196,7 @@ class _TomlLoader:
         self.material_index[name] = len(self.scene.materials)
         self.scene.materials.append(mat)
 
-    def _normalmap(self, t: _Table) -> model.NormalMap:
+    def _normalmap(self, t: Table) -> model.NormalMap:
         nm = model.NormalMap(tiles=t.number("tiles", 1.0, positive=True), use_slopes=t.boolean("use_slopes", True))
         if t.has("filename") == t.has("kind"):
             raise t.err(None, "a normal map needs either filename (a file) or kind (a procedural recipe)")
@@ -428,16 +238,16 @@ class _TomlLoader:
         t.finish()
         return nm
 
-    def _texture(self, t: _Table, key: str, default) -> model.Texture:
+    def _texture(self, t: Table, key: str, default) -> model.Texture:
         v = t.raw(key, default)
         if not isinstance(v, dict):
             return model.Texture(kind="constant", value=t.color(key, default))
-        tt = _Table(self.ctx, v, t.sub(key))
+        tt = Table(self.ctx, v, t.sub(key))
         kind = tt.string("kind", choices=TEXTURE_KINDS)
         if kind is None:
             raise tt.err("kind", f"missing (one of {', '.join(TEXTURE_KINDS)})")
         tex = model.Texture(kind=kind)
-        m = _transform(tt, "to_uv", uv=True)
+        m = transform_of(tt, "to_uv", uv=True)
         if m is not None:
             tex.uv_transform = tf.uv_transform_from_4x4(m)
         if kind == "constant":
@@ -465,7 +275,7 @@ class _TomlLoader:
         tt.finish()
         return tex
 
-    def _material_ref(self, t: _Table) -> int:
+    def _material_ref(self, t: Table) -> int:
         name = t.string("material")
         if name is None:
             if DEFAULT_MATERIAL_NAME not in self.material_index:
@@ -477,13 +287,13 @@ class _TomlLoader:
         return self.material_index[name]
 
     # -- shapes, emitters ----------------------------------------------------------------------
-    def _shape(self, t: _Table) -> None:
+    def _shape(self, t: Table) -> None:
         kind = t.string("kind", choices=SHAPE_KINDS)
         if kind is None:
             raise t.err("kind", f"missing (one of {', '.join(SHAPE_KINDS)})")
         index = len(self.scene.shapes)
         s = model.Shape(kind=kind, name=t.string("name", f"{kind}_{index}"), source=f"{self.ctx.file}: {t.path}")
-        m = _transform(t, "transform")
+        m = transform_of(t, "transform")
         to_world = np.eye(4) if m is None else m
         s.flip_normals = t.boolean("flip_normals", False)
         s.caster, s.caster_multi = role_flags(t.boolean("caustic_caster_single"), t.boolean("caustic_caster_multi"))
@@ -532,7 +342,7 @@ class _TomlLoader:
             self.scene.emitters.append(e)
         t.finish()
 
-    def _emitter(self, t: _Table) -> None:
+    def _emitter(self, t: Table) -> None:
         kind = t.string("kind", choices=EMITTER_KINDS)
         if kind is None:
             raise t.err("kind", f"missing (one of {', '.join(EMITTER_KINDS)}; area lights are an emitter table on a shape)")
@@ -553,7 +363,7 @@ class _TomlLoader:
         t.finish()
         self.scene.emitters.append(e)
 
-    def _resolve_target(self, t: _Table, kind: str) -> str:
+    def _resolve_target(self, t: Table, kind: str) -> str:
         target = t.string("target")
         if target is None or ":" not in target:
             raise t.err("target", f"expected 'shape:NAME', 'emitter:NAME' or 'normalmap:MATERIAL' (a name or an index), got {target!r}")
@@ -578,7 +388,7 @@ class _TomlLoader:
             raise t.err("target", f"material '{items[i]}' has no normal map to blur")
         return f"{cat}:{i}"
 
-    def _animation(self, t: _Table) -> None:
+    def _animation(self, t: Table) -> None:
         kind = t.string("kind", choices=ANIMATION_KINDS)
         if kind is None:
             raise t.err("kind", f"missing (one of {', '.join(ANIMATION_KINDS)})")
@@ -605,183 +415,3 @@ class _TomlLoader:
 def parse_toml_scene(ctx: LoadContext, params: dict | None = None) -> model.Scene:
     """Parses the TOML scene `ctx.file`; `params` ({name: value}) override its [params] defaults."""
     return _TomlLoader(ctx, params).run()
-
-
-# ---------------------------------------------------------------------------------------------
-# Writer
-
-_BARE_KEY = re.compile(r"^[A-Za-z0-9_-]+$")
-
-
-def _key(k: str) -> str:
-    return k if _BARE_KEY.match(k) else json.dumps(k)
-
-
-def _value(v) -> str:
-    if isinstance(v, (bool, np.bool_)):
-        return "true" if v else "false"
-    if isinstance(v, (int, np.integer)):
-        return str(int(v))
-    if isinstance(v, (float, np.floating)):
-        f = float(v)
-        return "nan" if math.isnan(f) else repr(f)
-    if isinstance(v, str):
-        return json.dumps(v)
-    if isinstance(v, np.ndarray):
-        return _value(v.tolist())
-    if isinstance(v, (list, tuple)):
-        return "[" + ", ".join(_value(x) for x in v) + "]"
-    if isinstance(v, dict):
-        return "{ " + ", ".join(f"{_key(k)} = {_value(x)}" for k, x in v.items()) + " }"
-    raise TypeError(f"cannot write {type(v).__name__} to TOML")
-
-
-def _path_for(filename: str, base_dir: Path | None) -> str:
-    p = Path(filename)
-    if base_dir is not None:
-        try:
-            return p.resolve().relative_to(base_dir.resolve()).as_posix()
-        except ValueError:
-            pass
-    return str(p)
-
-
-def _matrix(m: np.ndarray) -> list:
-    return [[float(x) for x in row] for row in np.asarray(m)]
-
-
-def _texture_dict(tex: model.Texture, base_dir) -> dict | list:
-    d: dict = {"kind": tex.kind}
-    if tex.kind == "constant":
-        d["value"] = tex.value
-    elif tex.kind == "bitmap":
-        if tex.filename is None:
-            raise ValueError("a bitmap texture holding only in-memory data cannot be written to TOML")
-        d.update(filename=_path_for(tex.filename, base_dir), filter=tex.filter, raw=bool(tex.raw))
-    else:
-        d.update(color0=tex.color0, color1=tex.color1)
-        if tex.kind == "tiles":
-            d.update(tiles=tex.tiles, grout=tex.grout)
-    if not np.array_equal(tex.uv_transform, np.array([[1.0, 0.0, 0.0], [0.0, 1.0, 0.0]])):
-        d["to_uv"] = [{"matrix": _matrix(tf.uv_transform_to_4x4(tex.uv_transform))}]
-    return d
-
-
-def _only_single(role, multi):
-    """Inverse of loader.role_flags: the _single flag to write so that reading gives `role` back."""
-    return None if role is None else bool(role) and not bool(multi)
-
-
-def dumps_toml(scene: model.Scene, base_dir: Path | str | None = None) -> str:
-    """The scene in the TOML format; file names are written relative to `base_dir` where they
-    lie below it (pass the folder the TOML file will be saved in)."""
-    base = Path(base_dir) if base_dir is not None else None
-    out = [f"version = {FORMAT_VERSION}", f"name = {_value(scene.name)}", ""]
-    for section, obj in (("render", scene.render), ("sms", scene.sms), ("reuse", scene.reuse)):
-        out.append(f"[{section}]")
-        for f in obj.__dataclass_fields__:
-            v = getattr(obj, f)
-            if v is not None:
-                out.append(f"{f} = {_value(v)}")
-        out.append("")
-    cam = scene.camera
-    out += ["[camera]", f"matrix = {_value(_matrix(cam.to_world))}", f"fov = {_value(cam.fov)}", f"fov_axis = {_value(cam.fov_axis)}",
-            f"near_clip = {_value(cam.near_clip)}", f"far_clip = {_value(cam.far_clip)}", ""]
-    out += ["[film]", f"width = {cam.width}", f"height = {cam.height}", f"filter = {_value(cam.rfilter)}",
-            f"filter_stddev = {_value(cam.filter_stddev)}"]
-    if cam.crop_size is not None:
-        out += [f"crop_offset = {_value(list(cam.crop_offset))}", f"crop_size = {_value(list(cam.crop_size))}"]
-    out.append("")
-
-    names = []
-    for i, mat in enumerate(scene.materials):
-        name = mat.name or f"material_{i}"
-        while name in names:
-            name += f"_{i}"
-        names.append(name)
-        out.append(f"[materials.{_key(name)}]")
-        out.append(f"kind = {_value(mat.kind)}")
-        if mat.twosided:
-            out.append("twosided = true")
-        if mat.kind == "diffuse":
-            out.append(f"reflectance = {_value(_texture_dict(mat.reflectance, base))}")
-        elif mat.is_conductor:
-            out += [f"eta = {_value(mat.eta)}", f"k = {_value(mat.k)}", f"specular_reflectance = {_value(mat.specular_reflectance)}"]
-        else:
-            out += [f"int_ior = {_value(mat.int_ior)}", f"ext_ior = {_value(mat.ext_ior)}",
-                    f"specular_reflectance = {_value(mat.specular_reflectance)}",
-                    f"specular_transmittance = {_value(mat.specular_transmittance)}"]
-        if mat.is_rough:
-            out += [f"alpha_u = {_value(mat.alpha_u)}", f"alpha_v = {_value(mat.alpha_v)}",
-                    f"distribution = {_value(mat.distribution)}", f"sample_visible = {_value(mat.sample_visible)}"]
-        if mat.normalmap is not None:
-            nm = mat.normalmap
-            d: dict = {}
-            if nm.filename is not None:
-                d["filename"] = _path_for(nm.filename, base)
-            elif nm.procedural is not None:
-                d.update(nm.procedural)
-            else:
-                raise ValueError(f"material '{name}': a normal map holding only in-memory data cannot be written to TOML")
-            d.update(tiles=nm.tiles, use_slopes=nm.use_slopes)
-            out.append(f"normalmap = {_value(d)}")
-        out.append("")
-
-    src = scene.flag_sources
-    for s in scene.shapes:
-        out.append("[[shapes]]")
-        out += [f"kind = {_value(s.kind)}", f"name = {_value(s.name)}", f"material = {_value(names[s.material])}"]
-        if s.kind == "mesh":
-            if s.filename is None:
-                raise ValueError(f"shape '{s.name}': a mesh without a file cannot be written to TOML")
-            out += [f"filename = {_value(_path_for(s.filename, base))}", f"face_normals = {_value(s.face_normals)}",
-                    f"flip_tex_coords = {_value(s.flip_tex_coords)}"]
-        # Analytic shapes: to_world already holds the centre/radius/p0/p1 placement.
-        out.append(f"transform = [{{ matrix = {_value(_matrix(s.to_world))} }}]")
-        if s.flip_normals:
-            out.append("flip_normals = true")
-        flags = []
-        if src.get("casters") != "inferred":
-            flags += [("caustic_caster_single", _only_single(s.caster, s.caster_multi)), ("caustic_caster_multi", s.caster_multi),
-                      ("caustic_bouncer", s.bouncer)]
-        if src.get("receivers") != "inferred":
-            flags += [("caustic_receiver", s.receiver)]
-        out += [f"{k} = {_value(v)}" for k, v in flags if v is not None]
-        if s.emitter is not None:
-            e = scene.emitters[s.emitter]
-            d = {"name": e.name, "radiance": e.radiance}
-            if src.get("emitters") != "inferred":
-                d.update({k: v for k, v in (("caustic_emitter_single", _only_single(e.caustic, e.caustic_multi)),
-                                            ("caustic_emitter_multi", e.caustic_multi)) if v is not None})
-            out.append(f"emitter = {_value(d)}")
-        out.append("")
-    for e in scene.emitters:
-        if e.kind == "area":
-            continue
-        out += ["[[emitters]]", f"kind = {_value(e.kind)}", f"name = {_value(e.name)}"]
-        if e.kind == "point":
-            out += [f"position = {_value(e.position)}", f"intensity = {_value(e.intensity)}"]
-        elif e.kind == "directional":
-            out += [f"direction = {_value(e.direction)}", f"irradiance = {_value(e.irradiance)}"]
-        else:
-            out.append(f"radiance = {_value(e.radiance)}")
-        if src.get("emitters") != "inferred":
-            out += [f"{k} = {_value(v)}" for k, v in (("caustic_emitter_single", _only_single(e.caustic, e.caustic_multi)),
-                                                      ("caustic_emitter_multi", e.caustic_multi)) if v is not None]
-        out.append("")
-    for a in scene.animation:
-        out += ["[[animation]]", f"target = {_value(a.target)}", f"kind = {_value(a.kind)}"]
-        if a.kind == "rotate":
-            out += [f"axis = {_value(a.axis)}", f"center = {_value(a.center if a.center is not None else [0.0, 0.0, 0.0])}",
-                    f"degrees_per_frame = {_value(a.degrees_per_frame)}"]
-        elif a.kind == "translate":
-            out.append(f"offset_per_frame = {_value(a.offset_per_frame)}")
-        else:
-            out += [f"blur_per_frame = {_value(a.blur_per_frame)}", f"blur_start = {_value(a.blur_start)}"]
-        out.append("")
-    return "\n".join(out)
-
-
-def save_toml(scene: model.Scene, path: Path | str) -> None:
-    path = Path(path)
-    path.write_text(dumps_toml(scene, base_dir=path.parent), encoding="utf-8")

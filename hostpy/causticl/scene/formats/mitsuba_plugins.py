@@ -1,0 +1,501 @@
+"""Mitsuba XML scene files, last stage: the plugin builders, each turning one plugin element
+(integrator, sensor with its film and sampler, shape, emitter, BSDF, texture, normal map) into
+the parts of a Scene.
+
+Plugin defaults are Mitsuba's. Anything a builder does not understand is an InputError naming
+the element, property and line; nothing that would change the image is skipped silently.
+Properties that cannot change the image (output pixel formats, samples per pass, shutter times)
+are read and dropped.
+"""
+
+from __future__ import annotations
+
+import math
+
+import numpy as np
+
+from causticl.errors import InputError
+from causticl.scene import ior as ior_tables
+from causticl.scene import model
+from causticl.scene import transform as tf
+from causticl.scene.checks import check_crop, check_film, gray_texture, role_flags
+from causticl.scene.formats.mitsuba_tree import Node, Props, XmlDocument, float_of
+from causticl.scene.meshes import load_mesh
+
+# Mitsuba's max_depth = -1 means unbounded (paths end by Russian roulette). The kernels need a
+# bound for their loop: 64 bounces, where roulette has ended all but a vanishing fraction of paths.
+UNBOUNDED_DEPTH = 64
+# Mitsuba's default camera: a 50 mm lens on 36 x 24 mm film, fov measured on the diagonal.
+DEFAULT_FOCAL_LENGTH_MM = 50.0
+FILM_DIAGONAL_MM = math.hypot(36.0, 24.0)
+# Defaults of the SMS integrators of the reference implementation (Zeltner, Georgiev and Jakob,
+# "Specular Manifold Sampling for Rendering High-Frequency Caustics and Glints", 2020).
+SMS_DEFAULTS = dict(max_iterations=20, solver_threshold=1e-5, uniqueness_threshold=1e-4, max_trials=-1)
+SMS_MS_DEFAULT_BOUNCES = 2
+LINEAR_IMAGE_SUFFIXES = (".exr", ".hdr", ".pfm")
+SAMPLER_TYPES = ("independent", "stratified", "multijitter", "orthogonal", "ldsampler")
+
+
+class SceneBuilder:
+    """Builds the Scene from the plugin elements the document hands it, sharing BSDFs that
+    several shapes reference (by element) and one default diffuse material."""
+
+    def __init__(self, doc: XmlDocument, scene: model.Scene):
+        self.doc = doc
+        self.ctx = doc.ctx
+        self.scene = scene
+        self.material_of_node: dict[int, int] = {}
+        self.default_material: int | None = None
+        self.material_stack: list[Node] = []  # BSDFs being converted, to catch circular refs
+
+    # -- integrator ----------------------------------------------------------------------------
+    def integrator(self, node: Node) -> None:
+        self.doc.check_attrs(node, {"type", "id"})
+        kind = node.attrs.get("type")
+        p = Props(self.doc, node)
+        r, sms = self.scene.render, self.scene.sms
+        if kind not in ("path", "path_sms_ss", "path_sms_ms"):
+            raise self.ctx.error(node.line, f"<integrator type='{kind}'> is not supported (causticl reads path, path_sms_ss, path_sms_ms)")
+        max_depth = p.int("max_depth", -1)
+        if max_depth == 0 or max_depth < -1:
+            raise self.ctx.error(p.line_of("max_depth"), f"{p.where('max_depth')}: {max_depth} must be -1 (unbounded) or positive")
+        r.max_depth = UNBOUNDED_DEPTH if max_depth == -1 else max_depth
+        r.rr_depth = p.int("rr_depth", 5)
+        if r.rr_depth < 1:
+            raise self.ctx.error(p.line_of("rr_depth"), f"{p.where('rr_depth')}: must be at least 1")
+        r.hide_emitters = p.bool("hide_emitters", False)
+        timeout = p.float("timeout", -1.0)
+        if timeout > 0:
+            r.time = timeout
+        p.ignore("samples_per_pass")
+        if kind == "path":
+            r.method = "pt"
+            p.finish()
+            return
+
+        biased = p.bool("biased", False)
+        mnee = p.bool("mnee_init", False)
+        sms.twostage = p.bool("twostage", False)
+        sms.constraint = "halfvector" if p.bool("halfvector_constraints", False) else "angle"
+        sms.biased_mnee = p.bool("biased_mnee", False)
+        for name in ("max_iterations",):
+            v = p.int(name, SMS_DEFAULTS[name])
+            if v < 1:
+                raise self.ctx.error(p.line_of(name), f"{p.where(name)}: {v} must be at least 1")
+            setattr(sms, name, v)
+        for name in ("solver_threshold", "uniqueness_threshold"):
+            v = p.float(name, SMS_DEFAULTS[name])
+            if not v > 0:
+                raise self.ctx.error(p.line_of(name), f"{p.where(name)}: {v} must be positive")
+            setattr(sms, name, v)
+        explicit_trials = p.has("max_trials")
+        max_trials = p.int("max_trials", SMS_DEFAULTS["max_trials"])
+        if max_trials == 0 or max_trials < -1:
+            raise self.ctx.error(p.line_of("max_trials"), f"{p.where('max_trials')}: {max_trials} must be -1 or positive")
+        step_scale = p.float("step_scale", 1.0)
+        if step_scale != 1.0:
+            raise self.ctx.error(p.line_of("step_scale"), f"{p.where('step_scale')}: only 1 is supported (other values are for visualisations)")
+        if p.bool("disable_reflected_emitters", False):
+            raise self.ctx.error(p.line_of("disable_reflected_emitters"), f"{p.where('disable_reflected_emitters')}: true is not supported")
+        if kind == "path_sms_ms":
+            bounces = p.int("bounces", SMS_MS_DEFAULT_BOUNCES)
+            if bounces < 1:
+                raise self.ctx.error(p.line_of("bounces"), f"{p.where('bounces')}: {bounces} must be at least 1")
+            sms.max_chain = bounces
+        else:
+            sms.max_chain = 1
+
+        r.method = "mnee" if mnee else ("sms" if biased else "sms-unbiased")
+        if biased or mnee:
+            if max_trials > 0:
+                sms.trials = max_trials
+            else:
+                self.ctx.warnings.append(
+                    f"{self.ctx.where(node.line)}: biased SMS with max_trials=-1 runs zero trials in the reference "
+                    f"(black caustics); using sms.trials={sms.trials}"
+                )
+        elif max_trials > 0:
+            sms.max_trials = max_trials
+        elif explicit_trials:
+            self.ctx.warnings.append(
+                f"{self.ctx.where(p.line_of('max_trials'))}: max_trials=-1 (uncapped) is capped at sms.max_trials={sms.max_trials}"
+            )
+        p.finish()
+
+    # -- sensor, film, sampler -----------------------------------------------------------------
+    def sensor(self, node: Node) -> None:
+        self.doc.check_attrs(node, {"type", "id"})
+        if node.attrs.get("type") != "perspective":
+            raise self.ctx.error(node.line, f"<sensor type='{node.attrs.get('type')}'> is not supported (only perspective)")
+        p = Props(self.doc, node)
+        cam = self.scene.camera
+        if p.has("fov") and p.has("focal_length"):
+            raise self.ctx.error(p.line_of("focal_length"), "<sensor>: give either fov or focal_length, not both")
+        if p.has("fov"):
+            cam.fov = p.float("fov")
+            if not 0 < cam.fov < 180:
+                raise self.ctx.error(p.line_of("fov"), f"{p.where('fov')}: {cam.fov} must be between 0 and 180 degrees")
+            axis = p.string("fov_axis", "x").strip().lower()
+            if axis not in ("x", "y", "smaller", "larger", "diagonal"):
+                raise self.ctx.error(p.line_of("fov_axis"), f"{p.where('fov_axis')}: '{axis}' must be x, y, smaller, larger or diagonal")
+            cam.fov_axis = axis
+        else:
+            text = p.string("focal_length", f"{DEFAULT_FOCAL_LENGTH_MM:g}mm").strip()
+            text = text[:-2] if text.endswith("mm") else text
+            f = float_of(self.ctx, text, p.line_of("focal_length"), p.where("focal_length"))
+            if f <= 0:
+                raise self.ctx.error(p.line_of("focal_length"), f"{p.where('focal_length')}: must be positive")
+            cam.fov = math.degrees(2.0 * math.atan(FILM_DIAGONAL_MM / (2.0 * f)))
+            cam.fov_axis = "diagonal"
+            if p.has("fov_axis"):
+                raise self.ctx.error(p.line_of("fov_axis"), "<sensor>: fov_axis applies to fov, not to focal_length")
+        cam.near_clip = p.float("near_clip", 1e-2)
+        cam.far_clip = p.float("far_clip", 1e4)
+        if not 0 < cam.near_clip < cam.far_clip:
+            raise self.ctx.error(p.line_of("near_clip"), f"<sensor>: need 0 < near_clip < far_clip, got {cam.near_clip}, {cam.far_clip}")
+        m = p.transform("to_world")
+        if m is not None:
+            if not tf.is_affine(m) or abs(np.linalg.det(m[:3, :3])) == 0.0:
+                raise self.ctx.error(p.line_of("to_world"), "<sensor> to_world must be an invertible affine transform")
+            cam.to_world = m
+        for name in ("principal_point_offset_x", "principal_point_offset_y"):
+            if p.float(name, 0.0) != 0.0:
+                raise self.ctx.error(p.line_of(name), f"{p.where(name)}: an off-centre principal point is not supported")
+        p.ignore("shutter_open", "shutter_close")
+        film = p.one_child("film")
+        if film is not None:
+            self._film(film[0])
+        sampler = p.one_child("sampler")
+        if sampler is not None:
+            self._sampler(sampler[0])
+        p.finish()
+
+    def _film(self, node: Node) -> None:
+        self.doc.check_attrs(node, {"type", "id"})
+        if node.attrs.get("type") != "hdrfilm":
+            raise self.ctx.error(node.line, f"<film type='{node.attrs.get('type')}'> is not supported (only hdrfilm)")
+        p = Props(self.doc, node)
+        cam = self.scene.camera
+        cam.width, cam.height = p.int("width", 768), p.int("height", 576)
+        check_film(self.ctx.where(p.line_of("width")), cam.width, 1, "<film>")
+        check_film(self.ctx.where(p.line_of("height")), 1, cam.height, "<film>")
+        ox, oy = p.int("crop_offset_x", 0), p.int("crop_offset_y", 0)
+        cw, ch = p.int("crop_width", cam.width), p.int("crop_height", cam.height)
+        cam.crop_offset, cam.crop_size = (ox, oy), (cw, ch)
+        check_crop(self.ctx.where(p.line_of("crop_width")), cam)
+        if p.bool("sample_border", False):
+            raise self.ctx.error(p.line_of("sample_border"), f"{p.where('sample_border')}: true is not supported")
+        p.ignore("pixel_format", "component_format", "file_format", "compensate")
+        rf = p.one_child("rfilter")
+        cam.rfilter, cam.filter_stddev = "gaussian", 0.5
+        if rf is not None:
+            rnode = rf[0]
+            self.doc.check_attrs(rnode, {"type", "id"})
+            rp = Props(self.doc, rnode)
+            kind = rnode.attrs.get("type")
+            if kind == "gaussian":
+                cam.rfilter = "gaussian"
+                cam.filter_stddev = rp.float("stddev", 0.5)
+                if not cam.filter_stddev > 0:
+                    raise self.ctx.error(rp.line_of("stddev"), f"{rp.where('stddev')}: must be positive")
+            elif kind == "box":
+                cam.rfilter = "box"
+            else:
+                raise self.ctx.error(rnode.line, f"<rfilter type='{kind}'> is not supported (box or gaussian)")
+            rp.finish()
+        p.finish()
+
+    def _sampler(self, node: Node) -> None:
+        self.doc.check_attrs(node, {"type", "id"})
+        kind = node.attrs.get("type")
+        if kind not in SAMPLER_TYPES:
+            raise self.ctx.error(node.line, f"<sampler type='{kind}'> is not supported")
+        p = Props(self.doc, node)
+        spp = p.int("sample_count", 4)
+        if spp < 1:
+            raise self.ctx.error(p.line_of("sample_count"), f"{p.where('sample_count')}: {spp} must be at least 1")
+        self.scene.render.spp = spp
+        seed = p.int("seed", 0)
+        if seed < 0:
+            raise self.ctx.error(p.line_of("seed"), f"{p.where('seed')}: must be non-negative")
+        self.scene.render.seed = seed
+        if kind != "independent":
+            p.ignore("jitter", "strength")
+            self.ctx.warnings.append(
+                f"{self.ctx.where(node.line)}: <sampler type='{kind}'>: causticl uses its own independent random numbers (same image, different noise)"
+            )
+        p.finish()
+
+    # -- shapes --------------------------------------------------------------------------------
+    def shape(self, node: Node) -> None:
+        self.doc.check_attrs(node, {"type", "id"})
+        kind = node.attrs.get("type")
+        index = len(self.scene.shapes)
+        name = node.attrs.get("id") or f"{kind}_{index}"
+        p = Props(self.doc, node)
+        m = p.transform("to_world")
+        to_world = np.eye(4) if m is None else m
+        where_tw = p.line_of("to_world")
+        if not tf.is_affine(to_world):
+            raise self.ctx.error(where_tw, f"{node.desc()} to_world must be affine (last row 0 0 0 1)")
+        shape = model.Shape(kind=kind, name=name, source=self.ctx.where(node.line))
+        shape.flip_normals = p.bool("flip_normals", False)
+        shape.caster, shape.caster_multi = role_flags(p.bool("caustic_caster_single"), p.bool("caustic_caster_multi"))
+        shape.bouncer = p.bool("caustic_bouncer")
+        shape.receiver = p.bool("caustic_receiver")
+
+        if kind in ("rectangle", "disk"):
+            if abs(np.linalg.det(to_world[:3, :3])) == 0.0:
+                raise self.ctx.error(where_tw, f"{node.desc()} to_world is singular (a flat shape needs an invertible transform for its normal)")
+            shape.to_world = to_world
+        elif kind == "sphere":
+            center = p.vec3("center", (0.0, 0.0, 0.0))
+            radius = p.float("radius", 1.0)
+            try:
+                shape.to_world, shape.center, shape.radius = tf.sphere_placement(to_world, center, radius)
+            except ValueError as e:
+                line = p.line_of("radius") if "radius" in str(e) else where_tw
+                raise self.ctx.error(line, f"{node.desc()}{' property radius' if 'radius' in str(e) else ''}: {e}") from None
+        elif kind == "cylinder":
+            p0 = p.vec3("p0", (0.0, 0.0, 0.0))
+            p1 = p.vec3("p1", (0.0, 0.0, 1.0))
+            radius = p.float("radius", 1.0)
+            try:
+                shape.to_world, shape.p0, shape.p1, shape.radius = tf.cylinder_placement(to_world, p0, p1, radius)
+            except ValueError as e:
+                line = p.line_of("radius") if "radius" in str(e) else (p.line_of("p1") if "p0" in str(e) else where_tw)
+                raise self.ctx.error(line, f"{node.desc()}{' property radius' if 'radius' in str(e) else ''}: {e}") from None
+        elif kind in ("obj", "ply"):
+            fname = p.string("filename")
+            if fname is None:
+                raise self.ctx.error(node.line, f"{node.desc()} needs a filename")
+            line = p.line_of("filename")
+            path = self.ctx.resolve(fname, "mesh file", line)
+            shape.face_normals = p.bool("face_normals", False)
+            shape.flip_tex_coords = p.bool("flip_tex_coords", kind == "obj")  # Mitsuba's defaults
+            try:
+                mesh = load_mesh(path, to_world=to_world, face_normals=shape.face_normals,
+                                 flip_tex_coords=shape.flip_tex_coords, label=fname)
+            except InputError as e:
+                raise self.ctx.error(line, str(e)) from None
+            if mesh.dropped_degenerate:
+                self.ctx.warnings.append(f"{self.ctx.where(line)}: {fname}: dropped {mesh.dropped_degenerate} zero-area triangles")
+            shape.kind = "mesh"
+            shape.to_world = to_world
+            shape.vertices, shape.faces, shape.normals, shape.uvs = mesh.vertices, mesh.faces, mesh.normals, mesh.uvs
+            shape.filename = str(path)
+        else:
+            raise self.ctx.error(node.line, f"<shape type='{kind}'> is not supported (rectangle, disk, sphere, cylinder, obj, ply)")
+
+        bsdf = p.one_child("bsdf")
+        shape.material = self._material_index(bsdf[0], name) if bsdf else self._default_material()
+        emitter = p.one_child("emitter")
+        self.scene.shapes.append(shape)
+        if emitter is not None:
+            enode = emitter[0]
+            if enode.attrs.get("type") != "area":
+                raise self.ctx.error(emitter[1], f"<emitter type='{enode.attrs.get('type')}'> inside a shape: only area emitters attach to shapes")
+            shape.emitter = self.emitter(enode, shape_index=index)
+        p.finish()
+
+    # -- emitters ------------------------------------------------------------------------------
+    def emitter(self, node: Node, shape_index: int | None) -> int:
+        self.doc.check_attrs(node, {"type", "id"})
+        kind = node.attrs.get("type")
+        p = Props(self.doc, node)
+        index = len(self.scene.emitters)
+        e = model.Emitter(kind=kind, name=node.attrs.get("id") or f"{kind}_{index}")
+        e.caustic, e.caustic_multi = role_flags(p.bool("caustic_emitter_single"), p.bool("caustic_emitter_multi"))
+        if kind == "area":
+            if shape_index is None:
+                raise self.ctx.error(node.line, "<emitter type='area'> must be nested in a <shape>")
+            e.shape = shape_index
+            e.radiance = p.color("radiance", 1.0)
+        elif kind == "point":
+            m = p.transform("to_world")
+            if m is not None and p.has("position"):
+                raise self.ctx.error(p.line_of("position"), "<emitter type='point'>: give either position or to_world")
+            e.position = tf.transform_point(m, np.zeros(3)) if m is not None else p.vec3("position", (0.0, 0.0, 0.0))
+            e.intensity = p.color("intensity", 1.0)
+        elif kind == "directional":
+            m = p.transform("to_world")
+            if m is not None and p.has("direction"):
+                raise self.ctx.error(p.line_of("direction"), "<emitter type='directional'>: give either direction or to_world")
+            d = tf.transform_vector(m, np.array([0.0, 0.0, 1.0])) if m is not None else p.vec3("direction", (0.0, 0.0, 1.0))
+            n = float(np.linalg.norm(d))
+            if not n > 0:
+                raise self.ctx.error(p.line_of("direction"), "<emitter type='directional'>: the direction has zero length")
+            e.direction = d / n
+            e.irradiance = p.color("irradiance", 1.0)
+        elif kind == "constant":
+            e.radiance = p.color("radiance", 1.0)
+        else:
+            raise self.ctx.error(node.line, f"<emitter type='{kind}'> is not supported (area, point, directional, constant)")
+        p.finish()
+        self.scene.emitters.append(e)
+        return index
+
+    # -- materials -----------------------------------------------------------------------------
+    def _default_material(self) -> int:
+        if self.default_material is None:
+            self.default_material = len(self.scene.materials)
+            self.scene.materials.append(model.Material(kind="diffuse", name="default"))
+        return self.default_material
+
+    def _material_index(self, node: Node, shape_name: str) -> int:
+        key = id(node)
+        if key not in self.material_of_node:
+            mat = self._material(node)
+            mat.name = node.attrs.get("id") or f"{shape_name}.bsdf"
+            self.material_of_node[key] = len(self.scene.materials)
+            self.scene.materials.append(mat)
+        return self.material_of_node[key]
+
+    def _material(self, node: Node) -> model.Material:
+        if any(node is n for n in self.material_stack):
+            raise self.ctx.error(node.line, f"{node.desc()} contains itself (a circular <ref>)")
+        self.material_stack.append(node)
+        try:
+            return self._material_of(node)
+        finally:
+            self.material_stack.pop()
+
+    def _material_of(self, node: Node) -> model.Material:
+        self.doc.check_attrs(node, {"type", "id"})
+        kind = node.attrs.get("type")
+        p = Props(self.doc, node)
+        if kind == "twosided":
+            inner = p.children("bsdf")
+            if len(inner) != 1:
+                raise self.ctx.error(node.line, f"<bsdf type='twosided'> with {len(inner)} nested BSDFs: only one (the same on both sides) is supported")
+            mat = self._material(inner[0][0])
+            mat.twosided = True
+        elif kind == "normalmap":
+            inner = p.one_child("bsdf", required=True)
+            mat = self._material(inner[0])
+            if mat.normalmap is not None:
+                raise self.ctx.error(node.line, "nested normal maps are not supported")
+            mat.normalmap = self._normalmap(p, node)
+        elif kind == "diffuse":
+            mat = model.Material(kind="diffuse")
+            mat.reflectance = self._texture_prop(p, "reflectance", 0.5)
+        elif kind in ("conductor", "roughconductor"):
+            mat = model.Material(kind=kind)
+            name = p.string("material")
+            if name is not None and (p.has("eta") or p.has("k")):
+                raise self.ctx.error(p.line_of("material"), f"{node.desc()}: give either material or eta/k, not both")
+            if p.has("eta") or p.has("k"):
+                mat.eta = p.color("eta", 0.0)
+                mat.k = p.color("k", 1.0)
+            else:
+                try:
+                    mat.eta, mat.k = ior_tables.conductor_ior(name if name is not None else ior_tables.DEFAULT_CONDUCTOR)
+                except ValueError as e:
+                    raise self.ctx.error(p.line_of("material"), f"{p.where('material')}: {e}") from None
+            mat.specular_reflectance = p.color("specular_reflectance", 1.0)
+        elif kind in ("dielectric", "roughdielectric"):
+            mat = model.Material(kind=kind)
+            for attr, default in (("int_ior", ior_tables.DEFAULT_INT_IOR), ("ext_ior", ior_tables.DEFAULT_EXT_IOR)):
+                raw, line = p.raw_number_or_string(attr)
+                try:
+                    setattr(mat, attr, ior_tables.dielectric_ior(default if raw is None else raw))
+                except ValueError as e:
+                    raise self.ctx.error(line, f"{p.where(attr)}: {e}") from None
+            mat.specular_reflectance = p.color("specular_reflectance", 1.0)
+            mat.specular_transmittance = p.color("specular_transmittance", 1.0)
+        else:
+            raise self.ctx.error(node.line, f"<bsdf type='{kind}'> is not supported (diffuse, conductor, roughconductor, dielectric, roughdielectric, twosided, normalmap)")
+        if kind in ("roughconductor", "roughdielectric"):
+            self._roughness(p, node, mat)
+        p.finish()
+        return mat
+
+    def _roughness(self, p: Props, node: Node, mat: model.Material) -> None:
+        if p.has("alpha") and (p.has("alpha_u") or p.has("alpha_v")):
+            raise self.ctx.error(p.line_of("alpha"), f"{node.desc()}: give either alpha or alpha_u/alpha_v")
+        for name in ("alpha", "alpha_u", "alpha_v"):
+            if p.plugin(name) is not None:
+                raise self.ctx.error(p.line_of(name), f"{p.where(name)}: a roughness texture is not supported")
+        if p.has("alpha_u") != p.has("alpha_v"):
+            raise self.ctx.error(p.line_of("alpha_u" if p.has("alpha_u") else "alpha_v"), f"{node.desc()}: give both alpha_u and alpha_v")
+        if p.has("alpha_u"):
+            mat.alpha_u, mat.alpha_v = p.float("alpha_u"), p.float("alpha_v")
+        else:
+            mat.alpha_u = mat.alpha_v = p.float("alpha", 0.1)
+        for name, v in (("alpha", mat.alpha_u), ("alpha_v", mat.alpha_v)):
+            if not v > 0:
+                raise self.ctx.error(p.line_of(name), f"{node.desc()}: roughness {v} must be positive")
+        dist = p.string("distribution", "beckmann").strip().lower()
+        if dist not in ("beckmann", "ggx"):
+            raise self.ctx.error(p.line_of("distribution"), f"{p.where('distribution')}: '{dist}' must be beckmann or ggx")
+        mat.distribution = dist
+        mat.sample_visible = p.bool("sample_visible", True)
+
+    def _normalmap(self, p: Props, node: Node) -> model.NormalMap:
+        fname = p.string("filename")
+        line = p.line_of("filename")
+        tex = p.plugin("normalmap")
+        if (fname is None) == (tex is None):
+            raise self.ctx.error(node.line, "<bsdf type='normalmap'> needs exactly one of <string name='filename'> and <texture name='normalmap'>")
+        if tex is not None:
+            tnode = tex.node
+            self.doc.check_attrs(tnode, {"type", "id", "name"})
+            if tnode.attrs.get("type") != "bitmap":
+                raise self.ctx.error(tex.line, f"{tnode.desc()}: a normal map must be a bitmap")
+            tp = Props(self.doc, tnode)
+            fname = tp.string("filename")
+            line = tp.line_of("filename")
+            if fname is None:
+                raise self.ctx.error(tnode.line, f"{tnode.desc()} needs a filename")
+            if tp.string("filter_type", "bilinear") != "bilinear":
+                raise self.ctx.error(tp.line_of("filter_type"), "normal maps are interpolated bilinearly only")
+            if tp.string("wrap_mode", "repeat") != "repeat":
+                raise self.ctx.error(tp.line_of("wrap_mode"), "normal maps support wrap_mode repeat only")
+            tp.ignore("raw", "format")
+            tp.finish()
+        path = self.ctx.image_file(fname, "normal map", line)
+        tiles = p.float("tiles", 1.0)
+        if not tiles > 0:
+            raise self.ctx.error(p.line_of("tiles"), f"{p.where('tiles')}: {tiles} must be positive")
+        return model.NormalMap(filename=str(path), tiles=tiles, use_slopes=p.bool("use_slopes", True))
+
+    def _texture_prop(self, p: Props, name: str, default) -> model.Texture:
+        plug = p.plugin(name)
+        if plug is None:
+            return model.Texture(kind="constant", value=p.color(name, default))
+        return self._texture(plug.node, plug.line)
+
+    def _texture(self, node: Node, line: int) -> model.Texture:
+        self.doc.check_attrs(node, {"type", "id", "name"})
+        kind = node.attrs.get("type")
+        p = Props(self.doc, node)
+        tex = model.Texture()
+        m = p.transform("to_uv")
+        if m is not None:
+            tex.uv_transform = tf.uv_transform_from_4x4(m)
+        if kind == "bitmap":
+            fname = p.string("filename")
+            if fname is None:
+                raise self.ctx.error(node.line, f"{node.desc()} needs a filename")
+            path = self.ctx.texture_file(fname, "texture", p.line_of("filename"))
+            filt = p.string("filter_type", "bilinear").strip().lower()
+            if filt not in ("bilinear", "nearest"):
+                raise self.ctx.error(p.line_of("filter_type"), f"{p.where('filter_type')}: '{filt}' must be bilinear or nearest")
+            wrap = p.string("wrap_mode", "repeat").strip().lower()
+            if wrap != "repeat":
+                raise self.ctx.error(p.line_of("wrap_mode"), f"{p.where('wrap_mode')}: only repeat is supported")
+            raw = p.bool("raw", False)
+            p.ignore("format")
+            p.finish()
+            if path is None:
+                return gray_texture()
+            tex.kind, tex.filename, tex.filter = "bitmap", str(path), filt
+            tex.raw = raw or path.suffix.lower() in LINEAR_IMAGE_SUFFIXES
+        elif kind == "checkerboard":
+            tex.kind = "checker"
+            tex.color0 = p.color("color0", 0.4)
+            tex.color1 = p.color("color1", 0.2)
+            p.finish()
+        else:
+            raise self.ctx.error(line, f"{node.desc()}: texture type '{kind}' is not supported (bitmap, checkerboard)")
+        return tex
