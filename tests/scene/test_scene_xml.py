@@ -1,6 +1,7 @@
-"""Mitsuba XML import: the paper's reference scenes against the values in
-shared/notes/sms-reference-implementation.md section 7, and transforms, shapes, meshes, textures
-and IOR tables against hand-computed matrices and against Mitsuba 3 (scalar_rgb) itself."""
+"""Mitsuba XML import: the paper's reference scenes against the values read from the scene
+files of the SMS reference implementation (Zeltner, Georgiev and Jakob 2020), and transforms,
+shapes, meshes, textures and IOR tables against hand-computed matrices and against Mitsuba 3
+(scalar_rgb) itself."""
 
 from __future__ import annotations
 
@@ -56,11 +57,11 @@ def write(folder: Path, name: str, text: str) -> Path:
 
 
 # ---------------------------------------------------------------------------------------------
-# Reference scenes (notes section 7)
+# Reference scenes (the SMS reference implementation's scene files)
 
 
 @needs_reference_scenes
-def test_ring_matches_reference_notes():
+def test_ring_matches_reference_files():
     s = load_scene(REF / "ring.xml")
     cam = s.camera
     np.testing.assert_allclose(cam.origin, [0, 40, 40], atol=1e-12)
@@ -103,7 +104,7 @@ def test_ring_matches_reference_notes():
 
 
 @needs_reference_scenes
-def test_plane_matches_reference_notes():
+def test_plane_matches_reference_files():
     s = load_scene(REF / "plane_sms.xml", missing_textures="gray")
     cam = s.camera
     np.testing.assert_allclose(cam.origin, [-3, 40, 40], atol=1e-12)
@@ -158,7 +159,7 @@ def test_plane_floor_texture_uv_scale_when_present(tmp_path):
 
 
 @needs_reference_scenes
-def test_sphere_matches_reference_notes():
+def test_sphere_matches_reference_files():
     s = load_scene(REF / "sphere_sms.xml", missing_textures="gray")
     cam = s.camera
     np.testing.assert_allclose(cam.origin, [10, 11, 10], atol=1e-12)
@@ -223,7 +224,7 @@ def test_slab_names_the_missing_mesh():
 
 
 @needs_reference_scenes
-def test_slab_without_plane_1_matches_reference_notes(tmp_path):
+def test_slab_without_plane_1_matches_reference_files(tmp_path):
     text = (REF / "slab_sms.xml").read_text()
     start = text.index('    <shape type="obj">\n        <string name="filename" value="meshes/plane_1.obj"/>')
     end = text.index("</shape>", start) + len("</shape>")
@@ -233,8 +234,8 @@ def test_slab_without_plane_1_matches_reference_notes(tmp_path):
     cam = s.camera
     np.testing.assert_allclose(cam.origin, [3.009, 3.606, 2.395], atol=0.0005)
     np.testing.assert_allclose(cam.forward, [-0.655, -0.629, -0.419], atol=0.0005)
-    # The notes print up_y = 0.778; Mitsuba 3 composes the same rotations to 0.77749, so the
-    # printed value is rounded from 0.7775: allow 0.0006 there.
+    # The values were read to three decimals, up_y = 0.778; Mitsuba 3 composes the same rotations
+    # to 0.77749, so the written value is rounded from 0.7775: allow 0.0006 there.
     np.testing.assert_allclose(cam.up, [-0.525, 0.778, -0.346], atol=0.0006)
     np.testing.assert_allclose(cam.up[1], 0.77749, atol=5e-6)
     assert (cam.fov, cam.fov_axis, cam.width, cam.height) == (39.597752, "smaller", 1920, 1080)
