@@ -2,7 +2,7 @@
 
 Why our own pass instead of leaving it to the OpenCL compiler: the build-cache key must be the
 source *after* includes (a header edit must invalidate it), the program must demonstrably carry no
-code of a feature the scene lacks (design section 4; tests grep the result), and a smaller source
+code of a feature the scene lacks (tests grep the result), and a smaller source
 compiles faster. Only conditional compilation and includes are handled here; macro expansion is
 left to the device compiler. `#line` markers keep compiler messages pointing at the real files.
 """
@@ -97,6 +97,132 @@ class Assembled:
     files: list[str] = field(default_factory=list)  # every file that went in, in include order
 
 
+class _Conditionals:
+    """The `#if` / `#elif` / `#else` / `#endif` state of one file.
+
+    The stack holds (this branch active, some branch of this group already taken, parent active).
+    """
+
+    def __init__(self) -> None:
+        self.stack: list[tuple[bool, bool, bool]] = []
+        self.active = True
+
+    def handle(self, d: str, rest: str, macros: dict[str, str]) -> bool:
+        """Applies directive `d`; False when it is not a conditional."""
+        if d in ("if", "ifdef", "ifndef"):
+            if d == "if":
+                cond = _eval_condition(rest, macros) if self.active else False
+            else:
+                cond = (rest.split()[0] in macros) == (d == "ifdef") if self.active else False
+            self.stack.append((cond, cond, self.active))
+            self.active = self.active and cond
+        elif d == "elif":
+            _, taken, parent = self.stack.pop()
+            cond = (not taken) and parent and _eval_condition(rest, macros)
+            self.stack.append((cond, taken or cond, parent))
+            self.active = parent and cond
+        elif d == "else":
+            _, taken, parent = self.stack.pop()
+            self.stack.append((not taken, True, parent))
+            self.active = parent and not taken
+        elif d == "endif":
+            _, _, parent = self.stack.pop()
+            self.active = parent
+        else:
+            return False
+        return True
+
+
+class _Preprocessor:
+    """Includes and conditionals of one assembly: the macros defined so far, the headers already
+    included, and the output lines."""
+
+    def __init__(self, defines: dict[str, str | int], root: Path, generated: dict[str, str]) -> None:
+        self.root = root
+        self.generated = generated
+        self.macros: dict[str, str] = {k: str(v) for k, v in defines.items()}
+        self.seen: set[Path] = set()
+        self.seen_generated: set[str] = set()
+        self.out: list[str] = []
+        self.files: list[str] = []
+
+    def emit_path(self, path: Path) -> None:
+        path = path.resolve()
+        if path in self.seen:
+            return
+        try:
+            text = path.read_text()
+        except OSError as exc:
+            raise DeviceError(f"kernel source {path}: {exc.strerror}") from exc
+        # C semantics: only a header that says `#pragma once` is included once; a header
+        # without it may be included again (the precision-generic manifold code is).
+        if _PRAGMA_ONCE.search(text):
+            self.seen.add(path)
+        root = self.root.resolve()
+        rel = path.relative_to(root).as_posix() if path.is_relative_to(root) else str(path)
+        self.emit_text(path, text, rel)
+
+    def emit_text(self, path: Path, text: str, rel: str) -> None:
+        self.files.append(rel)
+        lines = _join_continuations(_strip_comments(text).split("\n"))
+        cond = _Conditionals()
+        need_line = True
+        for lineno, line in lines:
+            m = _DIRECTIVE.match(line)
+            if m:
+                d, rest = m.group(1), m.group(2).strip()
+                try:
+                    if cond.handle(d, rest, self.macros):
+                        need_line = True
+                        continue
+                except IndexError as exc:
+                    raise DeviceError(f"{rel}:{lineno}: unbalanced #{d}") from exc
+                except _ExprError as exc:
+                    raise DeviceError(f"{rel}:{lineno}: {exc}") from exc
+                if not cond.active:
+                    continue
+                if d == "include":
+                    self.include(path, rest.strip('"<>'), rel, lineno)
+                    need_line = True
+                    continue
+                if d == "pragma" and rest.startswith("once"):
+                    continue
+                self.directive(d, rest, rel, lineno)
+            if not cond.active or not line.strip():
+                need_line = True
+                continue
+            if need_line:
+                self.out.append(f'#line {lineno} "{rel}"')
+                need_line = False
+            self.out.append(line.rstrip())
+        if cond.stack:
+            raise DeviceError(f"{rel}: unterminated #if")
+
+    def include(self, path: Path, inc: str, rel: str, lineno: int) -> None:
+        """An `#include`: generated text first, then beside the including file, then the root."""
+        if inc in self.generated:
+            if inc not in self.seen_generated:
+                self.seen_generated.add(inc)
+                self.emit_text(self.root / inc, self.generated[inc], inc)
+            return
+        cand = (path.parent / inc) if (path.parent / inc).exists() else (self.root / inc)
+        if not cand.exists():
+            raise DeviceError(f"{rel}:{lineno}: included file '{inc}' not found")
+        self.emit_path(cand)
+
+    def directive(self, d: str, rest: str, rel: str, lineno: int) -> None:
+        """The directives kept in the output that still change what follows (#define, #undef),
+        and #error; anything else passes to the device compiler untouched."""
+        if d == "define":
+            dm = _DEFINE.match(rest)
+            if dm:
+                self.macros[dm.group(1)] = dm.group(3) if dm.group(2) is None else "1"
+        elif d == "undef":
+            self.macros.pop(rest.split()[0], None)
+        elif d == "error":
+            raise DeviceError(f"{rel}:{lineno}: #error {rest}")
+
+
 def assemble(
     entries: list[str | tuple[str, str]],
     defines: dict[str, str | int],
@@ -109,114 +235,12 @@ def assemble(
     kernel, a probe) whose includes resolve against `root`. `generated` maps include names to
     host-generated text (the scene argument list), found before the files on disk.
     """
-    generated = generated or {}
     root = root or kernels_dir()
-    macros: dict[str, str] = {k: str(v) for k, v in defines.items()}
-    seen: set[Path] = set()
-    seen_generated: set[str] = set()
-    out: list[str] = []
-    files: list[str] = []
-
-    def emit_file(path: Path, text: str | None = None, rel: str | None = None) -> None:
-        if text is None:
-            path = path.resolve()
-            if path in seen:
-                return
-            try:
-                text = path.read_text()
-            except OSError as exc:
-                raise DeviceError(f"kernel source {path}: {exc.strerror}") from exc
-            # C semantics: only a header that says `#pragma once` is included once; a header
-            # without it may be included again (the precision-generic manifold code is).
-            if _PRAGMA_ONCE.search(text):
-                seen.add(path)
-            rel = path.relative_to(root.resolve()).as_posix() if path.is_relative_to(root.resolve()) else str(path)
-        files.append(rel)
-        lines = _join_continuations(_strip_comments(text).split("\n"))
-        # Stack of (this branch active, some branch of this group already taken, parent active).
-        stack: list[tuple[bool, bool, bool]] = []
-        active = True
-        need_line = True
-        for lineno, line in lines:
-            m = _DIRECTIVE.match(line)
-            if m:
-                d, rest = m.group(1), m.group(2).strip()
-                try:
-                    if d in ("if", "ifdef", "ifndef"):
-                        if d == "if":
-                            cond = _eval_condition(rest, macros) if active else False
-                        else:
-                            cond = (rest.split()[0] in macros) == (d == "ifdef") if active else False
-                        stack.append((cond, cond, active))
-                        active = active and cond
-                        need_line = True
-                        continue
-                    if d == "elif":
-                        _, taken, parent = stack.pop()
-                        cond = (not taken) and parent and _eval_condition(rest, macros)
-                        stack.append((cond, taken or cond, parent))
-                        active = parent and cond
-                        need_line = True
-                        continue
-                    if d == "else":
-                        _, taken, parent = stack.pop()
-                        stack.append((not taken, True, parent))
-                        active = parent and not taken
-                        need_line = True
-                        continue
-                    if d == "endif":
-                        _, _, parent = stack.pop()
-                        active = parent
-                        need_line = True
-                        continue
-                except IndexError as exc:
-                    raise DeviceError(f"{rel}:{lineno}: unbalanced #{d}") from exc
-                except _ExprError as exc:
-                    raise DeviceError(f"{rel}:{lineno}: {exc}") from exc
-                if not active:
-                    continue
-                if d == "include":
-                    inc = rest.strip('"<>')
-                    if inc in generated:
-                        if inc not in seen_generated:
-                            seen_generated.add(inc)
-                            emit_file(root / inc, text=generated[inc], rel=inc)
-                        need_line = True
-                        continue
-                    cand = (path.parent / inc) if (path.parent / inc).exists() else (root / inc)
-                    if not cand.exists():
-                        raise DeviceError(f"{rel}:{lineno}: included file '{inc}' not found")
-                    emit_file(cand)
-                    need_line = True
-                    continue
-                if d == "pragma" and rest.startswith("once"):
-                    continue
-                if d == "define":
-                    dm = _DEFINE.match(rest)
-                    if dm:
-                        macros[dm.group(1)] = dm.group(3) if dm.group(2) is None else "1"
-                elif d == "undef":
-                    macros.pop(rest.split()[0], None)
-                elif d == "error":
-                    raise DeviceError(f"{rel}:{lineno}: #error {rest}")
-            if not active:
-                need_line = True
-                continue
-            if not line.strip():
-                need_line = True
-                continue
-            if need_line:
-                out.append(f'#line {lineno} "{rel}"')
-                need_line = False
-            out.append(line.rstrip())
-        if stack:
-            raise DeviceError(f"{rel}: unterminated #if")
-        need_line = True
-
+    pre = _Preprocessor(defines, root, generated or {})
     for e in entries:
         if isinstance(e, tuple):
-            emit_file(root / e[0], text=e[1], rel=e[0])
+            pre.emit_text(root / e[0], e[1], e[0])
         else:
             p = Path(e)
-            emit_file(p if p.is_absolute() else root / p)
-    return Assembled("\n".join(out) + "\n", files)
+            pre.emit_path(p if p.is_absolute() else root / p)
+    return Assembled("\n".join(pre.out) + "\n", pre.files)
