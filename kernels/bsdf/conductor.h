@@ -1,8 +1,11 @@
 // Conductors with a complex IOR (eta + i k per RGB channel, Material.eta / .k) times a specular
 // reflectance (Material.color): the smooth mirror (Mitsuba's "conductor", a delta lobe) and the
 // microfacet model (Mitsuba's "roughconductor"). One-sided; bsdf.h applies the two-sided rule.
-// Included through bsdf/bsdf.h, which declares BSDFSample and the BSDF_* flags.
 #pragma once
+
+#include "bsdf/types.h"
+#include "bsdf/fresnel.h"
+#include "bsdf/microfacet.h"
 
 #ifdef HAS_CONDUCTOR
 inline BSDFSample conductor_sample(const Material* mat, vec3 wi) {

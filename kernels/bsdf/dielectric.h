@@ -8,8 +8,11 @@
 // the IOR in front of it, both seen along the camera path: radiance reaching the camera from
 // inside glass is divided by 2.25 (eta 1.5), and multiplied back where the path leaves it. The
 // rough model's eval and pdf carry the same convention, so its weight is eval / pdf.
-// Included through bsdf/bsdf.h, which declares BSDFSample and the BSDF_* flags.
 #pragma once
+
+#include "bsdf/types.h"
+#include "bsdf/fresnel.h"
+#include "bsdf/microfacet.h"
 
 #ifdef HAS_DIELECTRIC
 inline BSDFSample dielectric_sample(const Material* mat, vec3 wi, float u_lobe) {

@@ -1,7 +1,8 @@
 // Lambertian reflection (Mitsuba's "diffuse"): f = albedo / pi on the upper hemisphere, sampled
 // with the cosine-weighted hemisphere. One-sided; bsdf.h applies the two-sided rule.
-// Included through bsdf/bsdf.h, which declares BSDFSample and the BSDF_* flags.
 #pragma once
+
+#include "bsdf/types.h"
 
 #ifdef HAS_DIFFUSE
 
