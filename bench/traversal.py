@@ -73,7 +73,7 @@ def run_worker(data_path: str, reps: int, with_embree: bool) -> dict:
     import pyopencl as cl
 
     from causticl.opencl import program
-    from causticl.opencl.device import select_devices
+    from causticl.opencl.device import select_devices, traversal_defines
     from causticl.upload import bvh
 
     data = np.load(data_path)
@@ -86,7 +86,7 @@ def run_worker(data_path: str, reps: int, with_embree: bool) -> dict:
         tris = mesh_triangles(mesh)
         bvh.build(tris[:1000])  # the first build compiles the build kernel; keep that out of the timing
         geom = bvh.build(tris)
-        defines = {**bvh.device_defines(device), **geom.defines()}
+        defines = {**traversal_defines(device), **geom.defines()}
         out["switches"] = sorted(defines)
         kernel = program.build(ctx, device, ["passes/trace_rays.cl"], defines).kernel("trace_rays")
         gargs = geom.device_buffers(ctx)

@@ -1,5 +1,6 @@
-// Structs shared with the host. Each has a twin numpy dtype in hostpy/causticl/structs.py,
-// checked field by field against this declaration by tests/test_structs.py. Buffers never hold
+// Structs shared with the host. Each has a twin numpy dtype in hostpy/causticl/opencl/structs.py,
+// checked field by field against this declaration by tests/kernels/test_structs.py; the kinds and
+// flags below are opencl/constants.py's, probed by the same test. Buffers never hold
 // float3 (16 bytes in OpenCL C, 12 in numpy); three-vectors are float4 with a spare w.
 #pragma once
 

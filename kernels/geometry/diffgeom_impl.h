@@ -1,7 +1,7 @@
 // Differential geometry at a point of a primitive, in the current precision (common/real.h):
 // position, geometric and shading normals, uv, dp/du, dp/dv and the shading normal's dn/du,
-// dn/dv, with Mitsuba's parameterizations (the manifold walk differentiates through them; notes
-// section 1.5). Included once per precision; no #pragma once.
+// dn/dv, with Mitsuba's parameterizations (the manifold walk differentiates
+// through them). Included once per precision; no #pragma once.
 #include "common/real.h"
 #include "common/real_vec_impl.h"
 

@@ -1,5 +1,5 @@
 // Shading frame with its derivatives along the surface parameters (u, v): the one frame type the
-// manifold walk uses, with or without a normal map (notes 1.4, 1.6).
+// manifold walk uses, with or without a normal map.
 //
 // This header has no feature switch: the walk needs the frame derivatives of the plain
 // (interpolated) shading normal in every scene. normalmap.h builds the mapped frame with it.
@@ -66,7 +66,8 @@ inline void base_frame_derivs_d2p(vec3 n, vec3 dpdu, vec3 dndu, vec3 dndv, vec3 
     out->dt_dv = v3_cross(dndv, s) + v3_cross(n, out->ds_dv);
 }
 
-// The reference's base frame derivative (notes 1.4): dp_du treated as locally constant.
+// The SMS reference's base frame derivative: dp_du treated as locally constant (no second
+// derivatives of p).
 inline void base_frame_derivs(vec3 n, vec3 dpdu, vec3 dndu, vec3 dndv, NMFrame* out) {
     base_frame_derivs_d2p(n, dpdu, dndu, dndv, v3s(0.0f), v3s(0.0f), out);
 }

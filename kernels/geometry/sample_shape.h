@@ -1,5 +1,5 @@
 // Uniform-by-area position sampling on every shape kind: area lights draw their emission
-// points with it and SMS draws the initial vertex of a manifold walk with it (notes 4.2).
+// points with it and SMS draws the initial vertex of a manifold walk with it.
 #pragma once
 #include "common/math.h"
 #include "common/structs.h"

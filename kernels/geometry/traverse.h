@@ -1,4 +1,4 @@
-// Closest-hit and any-hit ray queries over the scene BVH (built by hostpy/causticl/bvh.py).
+// Closest-hit and any-hit ray queries over the scene BVH (built by hostpy/causticl/upload/bvh.py).
 //
 // The BVH is 8-wide: a node holds the boxes of up to eight children as six float8 rows, so one
 // node test is a handful of SIMD instructions, written with explicit vectors because PoCL runs
@@ -28,7 +28,7 @@
 #define GEOM_HAS_ANALYTIC 1
 #endif
 
-// ---- layout shared with bvh.py (tests/test_bvh.py checks these against the Python side) ----
+// ---- layout shared with the host (opencl/constants.py; tests/kernels/test_structs.py probes them) ----
 #define BVH_WIDTH 8
 // Node: rows lo_x, hi_x, lo_y, hi_y, lo_z, hi_z (float8 each), then the child slots (int8).
 #define BVH_NODE_ROWS 7

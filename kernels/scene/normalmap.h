@@ -1,8 +1,9 @@
 // Tangent-space normal maps for the specular casters: bilinear slope lookup with its analytic
 // derivatives, the level blend of the mip pyramid (smoothing, for the two-stage walk), the LEAN
-// slope moments, and the normal-mapped shading frame with its derivatives (notes 1.6).
+// slope moments, and the normal-mapped shading frame with its derivatives (LEAN:
+// Olano and Baker, "LEAN Mapping", 2010).
 //
-// Buffers (packed by hostpy/causticl/normalmap.py, pack_normalmaps):
+// Buffers (packed by hostpy/causticl/upload/normalmaps.py, pack_normalmaps):
 //   infos:   one NormalMapInfo per map.
 //   texels:  float4 per texel, all maps and levels, rows of v (first row at v = 0), left to
 //            right in u: (slope_x, slope_y) of texel (x, y) and of its right neighbour
@@ -12,7 +13,7 @@
 // The map normal of slopes (sx, sy) is (-sx, -sy, 1), unnormalized, in the base shading frame.
 //
 // The types are declared without the feature switch (a type generates no code, and the layout
-// probe of tests/test_structs.py includes this header without feature defines); every function
+// probe of tests/kernels/test_structs.py includes this header without feature defines); every function
 // exists only with HAS_NORMALMAP. The frame type and the frame without a normal map live in
 // geometry/frame.h, which the walk includes in every scene.
 #pragma once

@@ -3,7 +3,7 @@ laws the models obey (reciprocity, the two-sided rule, a build for every feature
 
 The statistical checks (chi-square of the samplers, white furnace) are in test_bsdf_stats.py,
 which reuses the helpers defined here: `Spec` describes one material once, for both our Material
-struct and Mitsuba's load_dict; `BsdfKernels` runs kernels/tests/bsdf_test.cl.
+struct and Mitsuba's load_dict; `BsdfKernels` runs tests/kernels/cl/bsdf_test.cl.
 """
 
 from __future__ import annotations
@@ -20,7 +20,7 @@ import numpy as np
 import pytest
 from kernel_harness import build, run
 
-from causticl.opencl import kernelsrc, structs
+from causticl.opencl import constants, kernelsrc, structs
 
 mi = pytest.importorskip("mitsuba")
 mi.set_variant("scalar_rgb")
@@ -32,23 +32,10 @@ KERNELS = kernelsrc.kernels_dir()
 ALL_FEATURES = ("HAS_DIFFUSE", "HAS_CONDUCTOR", "HAS_ROUGHCONDUCTOR", "HAS_DIELECTRIC", "HAS_ROUGHDIELECTRIC")
 
 
-def _header_constants() -> dict[str, int]:
-    """MAT_* and BSDF_* values read from the headers, so that the tests cannot drift from them."""
-    out = {}
-    for rel in ("common/structs.h", "bsdf/bsdf.h"):
-        for m in re.finditer(r"#define\s+((?:MAT|BSDF)_\w+)\s+(\d+)", (KERNELS / rel).read_text()):
-            out[m.group(1)] = int(m.group(2))
-    return out
-
-
-K = _header_constants()
-KIND = {
-    "diffuse": K["MAT_DIFFUSE"],
-    "conductor": K["MAT_CONDUCTOR"],
-    "roughconductor": K["MAT_ROUGHCONDUCTOR"],
-    "dielectric": K["MAT_DIELECTRIC"],
-    "roughdielectric": K["MAT_ROUGHDIELECTRIC"],
-}
+# MAT_* and BSDF_* are the host's constants, which tests/kernels/test_structs.py probes against
+# the kernel headers, so these tests cannot drift from them.
+K = {n: constants.value(n) for n in constants.HEADERS if n.startswith(("MAT_", "BSDF_"))}
+KIND = dict(constants.MAT_KIND)
 R, T, DELTA, DIFFUSE, GLOSSY = (K[f"BSDF_{n}"] for n in ("REFLECTION", "TRANSMISSION", "DELTA", "DIFFUSE", "GLOSSY"))
 MI_TYPE_TO_FLAGS = {
     int(mi.BSDFFlags.DiffuseReflection): R | DIFFUSE,

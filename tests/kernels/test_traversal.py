@@ -1,4 +1,4 @@
-"""Ray queries (kernels/traverse.h through kernels/trace_rays.cl) against float64 numpy references.
+"""Ray queries (kernels/geometry/traverse.h through kernels/passes/trace_rays.cl) against float64 numpy references.
 
 The references are written from the geometry, not from the kernel: triangles by the plane and
 in-plane barycentric coordinates, quadrics by the closest approach of the ray to the centre or
@@ -17,7 +17,10 @@ import pytest
 import trimesh
 
 from causticl.opencl import program, structs
+from causticl.opencl.constants import SHAPE_CYLINDER, SHAPE_DISK, SHAPE_RECTANGLE, SHAPE_SPHERE
+from causticl.opencl.device import traversal_defines
 from causticl.upload import bvh
+from causticl.upload.bvh_check import check_invariants
 
 N_RAYS = 100_000
 DISAGREE_FRACTION = 1e-4
@@ -38,7 +41,6 @@ WELL_CONDITIONED = 100.0
 # below 1e-5 (above WELL_CONDITIONED the bound grows with kappa, as for t).
 UV_ABS = 5e-5
 
-SHAPE_RECTANGLE, SHAPE_DISK, SHAPE_SPHERE, SHAPE_CYLINDER = 1, 2, 3, 4
 KINDS = {"rectangle": SHAPE_RECTANGLE, "disk": SHAPE_DISK, "sphere": SHAPE_SPHERE, "cylinder": SHAPE_CYLINDER}
 FEATURES = ["HAS_TRIANGLES", "HAS_RECTANGLE", "HAS_DISK", "HAS_SPHERE", "HAS_CYLINDER"]
 
@@ -347,7 +349,7 @@ _PROGRAMS: dict = {}
 def _program(cl_env, defines: dict, device_switches: bool = True):
     """trace_rays.cl with the scene's switches and, as the renderer has them, the device's."""
     device, ctx, _ = cl_env
-    defines = {**(bvh.device_defines(device) if device_switches else {}), **defines}
+    defines = {**(traversal_defines(device) if device_switches else {}), **defines}
     key = tuple(sorted(defines.items()))
     if key not in _PROGRAMS:
         _PROGRAMS[key] = program.build(ctx, device, ["passes/trace_rays.cl"], defines)
@@ -564,7 +566,7 @@ def test_mixed_scene_matches_float64(cl_env, transform):
     tris, prims = mixed_scene(rng, scale, shift)
     geom = bvh.build(tris, prims)
     assert set(geom.defines()) == set(FEATURES)
-    assert bvh.check_invariants(geom, tris, prims) == []
+    assert check_invariants(geom, tris, prims) == []
     o, d = random_rays(rng, N_RAYS)
     o, d = (o * scale + shift).astype(np.float32), d.astype(np.float32)
     ref_t, ref_p = ref_closest(o, d, tris, prims)
@@ -702,7 +704,7 @@ def test_spawned_rays_do_not_self_intersect(cl_env, transform):
     arrays = [np.zeros((n, 4), np.float32) for _ in range(4)]
     arrays[0][:, :3], arrays[1][:, :3], arrays[2][:, :3] = o, unit(aim - o), unit(rng.normal(size=(n, 3)))
     _, ctx, _ = cl_env
-    built = build(cl_env, SPAWN_SOURCE, {**bvh.device_defines(cl_env[0]), **geom.defines()}, name="spawn_test.cl")
+    built = build(cl_env, SPAWN_SOURCE, {**traversal_defines(cl_env[0]), **geom.defines()}, name="spawn_test.cl")
     nt = len(tris)
     for mode in (0, 1):
         out = np.zeros((n, 4), np.float32)

@@ -1,6 +1,6 @@
 """Normal maps: pyramid and LEAN moments, loading, packing, and the device lookup and frame.
 
-References are written here from the formulas (notes 1.4-1.6), in float64 numpy: a texel-centre
+References are written here from the formulas, in float64 numpy: a texel-centre
 bilinear lookup with clamp to edge, the frame construction, and central finite differences of
 both for every derivative the device computes analytically.
 """
@@ -14,12 +14,13 @@ from conftest import REFERENCE_SCENES, needs_reference_scenes
 from kernel_harness import build, run
 
 from causticl.errors import InputError
-from causticl.normalmaps import convert as nmap
+from causticl.normalmaps import convert, pyramid
 from causticl.opencl import structs
 from causticl.opencl.kernelsrc import assemble
+from causticl.upload import normalmaps as nm_upload
 
 KERNEL = "tests/normalmap_test.cl"
-FLOOR = nmap.LEAN_VARIANCE_FLOOR
+FLOOR = convert.LEAN_VARIANCE_FLOOR
 
 
 @pytest.fixture(scope="module")
@@ -28,7 +29,7 @@ def prog(cl_env):
 
 
 def random_map(rng, w, h, std=0.2, tiles=1.0):
-    return nmap.normalmap_from_normals(nmap.slopes_to_normals(rng.normal(0.0, std, (h, w, 2))), tiles=tiles)
+    return pyramid.normalmap_from_normals(convert.slopes_to_normals(rng.normal(0.0, std, (h, w, 2))), tiles=tiles)
 
 
 # ---- independent float64 references -----------------------------------------------------------
@@ -83,7 +84,8 @@ def normalize(a):
 
 
 def ref_frame(n, dpdu, sl):
-    """Mapped frame from base normal n, tangent dp_du and slopes sl (N, 2) (notes 1.6)."""
+    """Mapped frame from base normal n, tangent dp_du and slopes sl (N, 2): the map normal
+    (-sx, -sy, 1) in the base frame, and the tangent re-projected onto its plane."""
     s_b = normalize(dpdu - n * np.sum(n * dpdu, -1, keepdims=True))
     t_b = np.cross(n, s_b)
     nw = normalize(-sl[:, :1] * s_b - sl[:, 1:] * t_b + n)
@@ -96,7 +98,7 @@ def ref_base_frame(n, dpdu):
     return n, s, np.cross(n, s)
 
 
-# ---- shapes (notes 1.5), world = rot @ object + centre ----------------------------------------
+# ---- shapes, with Mitsuba's parameterizations, world = rot @ object + centre -------------------
 
 
 def random_rotation(rng):
@@ -203,14 +205,14 @@ def exact_box(a, w2, h2):
 
 
 def test_level_sizes_halve_down_to_one():
-    assert nmap.level_sizes(512, 512) == [(512 >> k, 512 >> k) for k in range(10)]
-    assert nmap.level_sizes(37, 23) == [(37, 23), (18, 11), (9, 5), (4, 2), (2, 1), (1, 1)]
-    assert nmap.level_sizes(1, 6) == [(1, 6), (1, 3), (1, 1)]
+    assert pyramid.level_sizes(512, 512) == [(512 >> k, 512 >> k) for k in range(10)]
+    assert pyramid.level_sizes(37, 23) == [(37, 23), (18, 11), (9, 5), (4, 2), (2, 1), (1, 1)]
+    assert pyramid.level_sizes(1, 6) == [(1, 6), (1, 3), (1, 1)]
 
 
 def test_box_filter_is_exact_on_odd_sizes(rng):
     s = rng.normal(0.0, 0.3, (23, 37, 2))
-    pyr = nmap.build_pyramid(s)
+    pyr = pyramid.build_pyramid(s)
     assert pyr.levels == 6
     prods = np.stack([s[..., 0] ** 2, s[..., 0] * s[..., 1], s[..., 1] ** 2], -1)
     for lv in range(1, pyr.levels):
@@ -223,14 +225,14 @@ def test_box_filter_is_exact_on_odd_sizes(rng):
         np.testing.assert_allclose(pyr.moments[lv].mean(axis=(0, 1)), prods.mean(axis=(0, 1)), atol=1e-14)
     np.testing.assert_allclose(pyr.moments[0], prods, atol=0)
     # a 5-texel row halves to 2 texels of 2.5 texels each: the middle one is shared half and half
-    row = nmap.box_downsample(np.arange(5.0).reshape(1, 5, 1), 2, 1)[0, :, 0]
+    row = pyramid.box_downsample(np.arange(5.0).reshape(1, 5, 1), 2, 1)[0, :, 0]
     np.testing.assert_allclose(row, [(0 + 1 + 0.5 * 2) / 2.5, (0.5 * 2 + 3 + 4) / 2.5])
 
 
 def test_top_level_is_mean_and_covariance(rng):
     a, b = rng.normal(0.05, 0.15, (2, 29, 41))
     s = np.stack([a, 0.6 * a + 0.4 * b], -1)  # correlated slopes
-    m = nmap.normalmap_from_normals(nmap.slopes_to_normals(s))
+    m = pyramid.normalmap_from_normals(convert.slopes_to_normals(s))
     level0 = m.pyramid.slopes[0].reshape(-1, 2)
     top_mean = m.pyramid.slopes[-1].reshape(2)
     np.testing.assert_allclose(top_mean, level0.mean(axis=0), rtol=1e-12, atol=1e-15)
@@ -244,7 +246,8 @@ def test_top_level_is_mean_and_covariance(rng):
 
 
 def seam_rgb(normals, axis):
-    """(mean |rgb| difference across the wrap edge, between interior neighbours): notes 9."""
+    """(mean |rgb| difference across the wrap edge, between interior neighbours): a seamless map
+    has the first about as small as the second."""
     rgb = 0.5 * (normals.astype(np.float64) + 1.0)
     first, last = np.take(rgb, 0, axis=axis), np.take(rgb, -1, axis=axis)
     return np.abs(first - last).mean(), np.abs(np.diff(rgb, axis=axis)).mean()
@@ -256,7 +259,7 @@ def seam_rgb(normals, axis):
     [("normalmap_gaussian.exr", (0.101, 0.108), (0.037, 0.002)), ("normalmap_waves.exr", (0.145, 0.144), (0.003, 0.0023))],
 )
 def test_reference_maps_load_with_the_notes_statistics(name, std, seam):
-    m = nmap.load_normalmap(REFERENCE_SCENES / "textures" / name)
+    m = pyramid.load_normalmap(REFERENCE_SCENES / "textures" / name)
     assert (m.width, m.height, m.levels) == (512, 512, 10)
     assert m.warnings == []
     sl = m.pyramid.slopes[0]
@@ -269,13 +272,13 @@ def test_png_loads_with_a_precision_warning(tmp_path, rng):
     import OpenImageIO as oiio
 
     s = rng.normal(0.0, 0.2, (9, 14, 2))
-    rgb8 = np.round((0.5 * (nmap.slopes_to_normals(s).astype(np.float64) + 1.0)) * 255).astype(np.uint8)
+    rgb8 = np.round((0.5 * (convert.slopes_to_normals(s).astype(np.float64) + 1.0)) * 255).astype(np.uint8)
     path = tmp_path / "bumps.png"
     out = oiio.ImageOutput.create(str(path))
     assert out.open(str(path), oiio.ImageSpec(14, 9, 3, "uint8")) and out.write_image(rgb8)
     out.close()
-    with pytest.warns(nmap.NormalMapPrecisionWarning, match="8 bits"):
-        m = nmap.load_normalmap(path)
+    with pytest.warns(convert.NormalMapPrecisionWarning, match="8 bits"):
+        m = pyramid.load_normalmap(path)
     assert (m.width, m.height) == (14, 9) and any("8 bits" in w for w in m.warnings)
     decoded = normalize(rgb8 / 255.0 * 2.0 - 1.0)
     np.testing.assert_allclose(m.normals, decoded, atol=1e-6)
@@ -284,15 +287,15 @@ def test_png_loads_with_a_precision_warning(tmp_path, rng):
 def test_missing_file_names_it(tmp_path):
     missing = tmp_path / "no_such_map.exr"
     with pytest.raises(InputError, match="no_such_map.exr"):
-        nmap.load_normalmap(missing)
+        pyramid.load_normalmap(missing)
 
 
 def test_odd_sized_exr_round_trip(tmp_path, rng):
     from causticl.normalmaps.procedural import write_normalmap_exr
 
-    normals = nmap.slopes_to_normals(rng.normal(0.0, 0.3, (23, 37, 2)))
+    normals = convert.slopes_to_normals(rng.normal(0.0, 0.3, (23, 37, 2)))
     write_normalmap_exr(tmp_path / "odd.exr", normals)
-    m = nmap.load_normalmap(tmp_path / "odd.exr", tiles=2.0)
+    m = pyramid.load_normalmap(tmp_path / "odd.exr", tiles=2.0)
     assert (m.width, m.height, m.levels, m.tiles) == (37, 23, 6, 2.0)
     np.testing.assert_allclose(m.normals, normals, atol=2e-7)
 
@@ -301,29 +304,29 @@ def test_broken_texels_are_replaced_with_a_warning():
     n = np.tile(np.array([0.0, 0.0, 1.0], np.float32), (3, 4, 1))
     n[0, 0] = 0.0  # no direction
     n[1, 2] = [1.0, 0.0, -0.5]  # below the tangent plane
-    with pytest.warns(nmap.NormalMapTexelWarning):
-        m = nmap.normalmap_from_normals(n)
+    with pytest.warns(convert.NormalMapTexelWarning):
+        m = pyramid.normalmap_from_normals(n)
     s = m.pyramid.slopes[0]
     assert np.all(np.isfinite(s)) and tuple(s[0, 0]) == (0.0, 0.0)
-    assert s[1, 2, 0] == pytest.approx(-1.0 / (nmap.NORMAL_Z_MIN * np.sqrt(1.25)))
+    assert s[1, 2, 0] == pytest.approx(-1.0 / (convert.NORMAL_Z_MIN * np.sqrt(1.25)))
 
 
 def test_model_sources(tmp_path, rng):
     from causticl.normalmaps.procedural import gaussian_normalmap, write_normalmap_exr
     from causticl.scene.model import NormalMap
 
-    normals = nmap.slopes_to_normals(rng.normal(0.0, 0.1, (8, 8, 2)))
+    normals = convert.slopes_to_normals(rng.normal(0.0, 0.1, (8, 8, 2)))
     write_normalmap_exr(tmp_path / "m.exr", normals)
-    from_file = nmap.normalmap_from_model(NormalMap(filename="m.exr", tiles=3.0), base_dir=tmp_path)
-    from_data = nmap.normalmap_from_model(NormalMap(data=normals))
+    from_file = nm_upload.normalmap_from_model(NormalMap(filename="m.exr", tiles=3.0), base_dir=tmp_path)
+    from_data = nm_upload.normalmap_from_model(NormalMap(data=normals))
     recipe = {"slope_std": 0.1, "correlation_length": 3.0, "resolution": (16, 12), "seed": 4}
-    procedural = nmap.normalmap_from_model(NormalMap(procedural=recipe))
+    procedural = nm_upload.normalmap_from_model(NormalMap(procedural=recipe))
     np.testing.assert_allclose(from_file.normals, normals, atol=2e-7)
     assert from_file.tiles == 3.0
     np.testing.assert_allclose(from_data.normals, normals, atol=2e-7)
     np.testing.assert_allclose(procedural.normals, gaussian_normalmap(0.1, 3.0, (16, 12), seed=4), atol=2e-7)
     with pytest.raises(InputError):
-        nmap.normalmap_from_model(NormalMap())
+        nm_upload.normalmap_from_model(NormalMap())
 
 
 # ---- packing ------------------------------------------------------------------------------------
@@ -331,8 +334,8 @@ def test_model_sources(tmp_path, rng):
 
 def test_pack_layout_and_sharing(rng):
     a, b = random_map(rng, 6, 5), random_map(rng, 3, 4, tiles=2.0)
-    infos, texels, moments = nmap.pack_normalmaps([a, b, a.with_tiles(5.0)])
-    sizes = [w * h for w, h in nmap.level_sizes(6, 5)] + [w * h for w, h in nmap.level_sizes(3, 4)]
+    infos, texels, moments = nm_upload.pack_normalmaps([a, b, a.with_tiles(5.0)])
+    sizes = [w * h for w, h in pyramid.level_sizes(6, 5)] + [w * h for w, h in pyramid.level_sizes(3, 4)]
     assert texels.shape == moments.shape == (sum(sizes), 4)
     offs = lambda i: np.concatenate([infos[i][f"level_offset{q}"] for q in range(4)])  # noqa: E731
     assert list(offs(0)[: a.levels]) == list(np.cumsum([0] + sizes[: a.levels - 1]))
@@ -346,7 +349,7 @@ def test_pack_layout_and_sharing(rng):
     m0 = moments[:30].reshape(5, 6, 4)
     np.testing.assert_allclose(m0[..., 0], s0[..., 0].astype(np.float64) ** 2, rtol=1e-6)
     assert np.all(m0[..., 3] == 0.0)
-    empty = nmap.pack_normalmaps([])
+    empty = nm_upload.pack_normalmaps([])
     assert empty[0].shape == (0,) and empty[1].shape == (0, 4)
 
 
@@ -354,7 +357,7 @@ def test_pack_layout_and_sharing(rng):
 
 
 def run_slope(cl_env, prog, maps, which, uv, smoothing):
-    infos, texels, _ = nmap.pack_normalmaps(maps)
+    infos, texels, _ = nm_upload.pack_normalmaps(maps)
     n = len(uv)
     query = f4(np.column_stack([uv, smoothing]))
     out = np.zeros((2 * n, 4), np.float32)
@@ -415,7 +418,7 @@ def run_frame(cl_env, prog, maps, uv, smoothing, geom, exact, kernel="nm_frame_t
     g = np.stack([f4(a) for a in geom[1:]], axis=1).reshape(-1, 4)  # n, dpdu, dpdv, dndu, dndv, d2uu, d2uv
     out = np.zeros((9 * n, 4), np.float32)
     if kernel == "nm_frame_test":
-        infos, texels, _ = nmap.pack_normalmaps(maps)
+        infos, texels, _ = nm_upload.pack_normalmaps(maps)
         query = f4(np.column_stack([uv, np.full(n, smoothing)]))
         run(cl_env, prog, kernel, n, infos, texels, np.zeros(n, np.int32), query, g, np.int32(exact), out, np.int32(n))
     else:
@@ -526,7 +529,7 @@ def test_base_frame_without_tangent_stays_orthonormal(cl_env, prog, rng):
 
 
 def run_lean(cl_env, prog, maps, uv, smoothing):
-    infos, texels, moments = nmap.pack_normalmaps(maps)
+    infos, texels, moments = nm_upload.pack_normalmaps(maps)
     n = len(uv)
     out = np.zeros((2 * n, 4), np.float32)
     query = f4(np.column_stack([uv, smoothing]))
@@ -537,7 +540,7 @@ def run_lean(cl_env, prog, maps, uv, smoothing):
 def test_lean_on_device(cl_env, prog, rng):
     a, b = rng.normal(0.0, 0.15, (2, 16, 24))
     s = np.stack([a, -0.5 * a + 0.3 * b], -1)  # negatively correlated, like the waves map
-    m = nmap.normalmap_from_normals(nmap.slopes_to_normals(s), tiles=2.0)
+    m = pyramid.normalmap_from_normals(convert.slopes_to_normals(s), tiles=2.0)
     level0 = device_levels(m)[0].reshape(-1, 2)
     # smoothing 1: the global mean and covariance, wherever it is asked
     uv = rng.uniform(0.0, 1.0, (50, 2))
@@ -576,7 +579,7 @@ def test_scene_normalmaps_share_sources_and_apply_blur_keys(tmp_path, rng):
     from causticl.normalmaps.procedural import gaussian_normalmap, write_normalmap_exr
     from causticl.scene.model import AnimationKey, Material, NormalMap, Scene
 
-    write_normalmap_exr(tmp_path / "m.exr", nmap.slopes_to_normals(rng.normal(0.0, 0.1, (8, 12, 2))))
+    write_normalmap_exr(tmp_path / "m.exr", convert.slopes_to_normals(rng.normal(0.0, 0.1, (8, 12, 2))))
     recipe = {"kind": "gaussian", "slope_std": 0.2, "correlation_length": 2.0, "resolution": 16, "tileable": True}
     scene = Scene(
         materials=[
@@ -589,11 +592,11 @@ def test_scene_normalmaps_share_sources_and_apply_blur_keys(tmp_path, rng):
         path=tmp_path / "scene.toml",
     )
     cache: dict = {}
-    texel_count = sum(w * h for w, h in nmap.level_sizes(12, 8)) + sum(w * h for w, h in nmap.level_sizes(16, 16))
+    texel_count = sum(w * h for w, h in pyramid.level_sizes(12, 8)) + sum(w * h for w, h in pyramid.level_sizes(16, 16))
     rest = gaussian_normalmap(0.2, 2.0, 16, tileable=True)
     stds = []
     for frame in (0, 3):
-        infos, texels, moments, index = nmap.scene_normalmaps(scene, frame, cache)
+        infos, texels, moments, index = nm_upload.scene_normalmaps(scene, frame, cache)
         assert index == {0: 0, 2: 1, 3: 2}
         assert list(infos["tiles"]) == [2.0, 1.0, 5.0] and texels.shape == (texel_count, 4)
         assert infos[2]["level_offset0"][0] == infos[0]["level_offset0"][0]  # one file, one pyramid

@@ -17,12 +17,13 @@ import tomllib
 from scipy import ndimage
 
 from causticl.errors import InputError
-from causticl.normalmaps import convert as normalmap
 from causticl.normalmaps import procedural as textures
+from causticl.normalmaps.pyramid import normalmap_from_normals
 from causticl.paths import package_data_dir
 from causticl.scene import load_scene, scenes
 from causticl.scene.formats.toml_format import parse_toml_scene
 from causticl.scene.loader import LoadContext
+from causticl.upload import normalmaps as nm_upload
 
 REPO = Path(__file__).resolve().parents[2]
 SCENES = REPO / "scenes"
@@ -64,9 +65,9 @@ def flat_shape_frame(s):
 
 def map_slopes(mat, frame_blur: float = 0.0):
     """Level-0 slopes (H, W, 2) of a material's normal map as the renderer loads it."""
-    loaded = normalmap.normalmap_from_model(mat.normalmap)
+    loaded = nm_upload.normalmap_from_model(mat.normalmap)
     if frame_blur > 0.0:
-        loaded = normalmap.normalmap_from_normals(textures.blur_normalmap(loaded.normals, frame_blur))
+        loaded = normalmap_from_normals(textures.blur_normalmap(loaded.normals, frame_blur))
     return loaded.pyramid.slopes[0]
 
 
@@ -450,7 +451,7 @@ def test_deforming_blurs_the_plane_map():
     rest = map_slopes(mat)
     stds = []
     for frame in (0, 3, 9):
-        radius = normalmap.blur_radii(scene, frame).get(scene.materials.index(mat), 0.0)
+        radius = nm_upload.blur_radii(scene, frame).get(scene.materials.index(mat), 0.0)
         assert radius == pytest.approx(2.0 * frame)
         s = map_slopes(mat, radius)
         if radius > 0:

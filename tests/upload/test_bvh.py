@@ -1,4 +1,4 @@
-"""The BVH builder (hostpy/causticl/bvh.py): structure, layout contract, bounds, determinism."""
+"""The BVH builder (hostpy/causticl/upload/bvh*.py): structure, layout contract, bounds, determinism."""
 
 from __future__ import annotations
 
@@ -9,9 +9,10 @@ import trimesh
 from kernel_harness import build, run
 
 from causticl.opencl import structs
+from causticl.opencl.constants import BVH_STACK_SIZE, SHAPE_CYLINDER, SHAPE_DISK, SHAPE_RECTANGLE, SHAPE_SPHERE
+from causticl.opencl.device import traversal_defines
 from causticl.upload import bvh
-
-SHAPE_RECTANGLE, SHAPE_DISK, SHAPE_SPHERE, SHAPE_CYLINDER = 1, 2, 3, 4
+from causticl.upload.bvh_check import check_invariants
 
 
 def unit(v):
@@ -105,8 +106,8 @@ SCENES = scenes()
 def test_invariants_hold(name):
     tris, prims = SCENES[name]
     geom = bvh.build(tris, prims)
-    assert bvh.check_invariants(geom, tris, prims) == []
-    assert geom.max_stack <= bvh.STACK_SIZE
+    assert check_invariants(geom, tris, prims) == []
+    assert geom.max_stack <= BVH_STACK_SIZE
     finite = np.isfinite(tris).all(axis=(1, 2))
     assert int((geom.tri_loc >= 0).sum()) == int(finite.sum())
     if len(tris) + (0 if prims is None else len(prims)):
@@ -121,7 +122,7 @@ def test_checker_detects_corruption():
     def damaged(edit):
         g = bvh.build(tris, prims)
         edit(g)
-        return bvh.check_invariants(g, tris, prims)
+        return check_invariants(g, tris, prims)
 
     child = geom.nodes[:, 6, :].view(np.int32)
     inner = np.argwhere((child > 0) & (geom.nodes[:, 0, :] <= geom.nodes[:, 1, :]))
@@ -151,26 +152,13 @@ def test_checker_detects_corruption():
     assert any("exactly one parent" in p for p in damaged(second_parent))
 
 
-def test_layout_constants_match_the_kernel_header(cl_env):
-    names = [
-        ("BVH_WIDTH", bvh.WIDTH),
-        ("BVH_NODE_ROWS", bvh.NODE_ROWS),
-        ("BVH_CHILD_ROW", 6),
-        ("BVH_STACK_SIZE", bvh.STACK_SIZE),
-        ("BVH_LEAF_ANALYTIC", bvh.LEAF_ANALYTIC),
-        ("BVH_LEAF_COUNT_SHIFT", bvh.LEAF_COUNT_SHIFT),
-        ("BVH_LEAF_COUNT_MASK", bvh.LEAF_COUNT_MASK),
-        ("BVH_LEAF_OFFSET_SHIFT", bvh.LEAF_OFFSET_SHIFT),
-        ("TRI_PACKET", bvh.PACKET),
-        ("TRI_PACKET_FLOAT4S", bvh.PACKET_ROWS),
-        ("(int)sizeof(Hit)", 16),
-    ]
-    body = "\n".join(f"    out[{i}] = {n};" for i, (n, _) in enumerate(names))
-    src = f'#include "geometry/traverse.h"\n__kernel void k(__global int* out) {{\n{body}\n}}\n'
-    out = np.zeros(len(names), np.int32)
+def test_hit_record_is_16_bytes(cl_env):
+    """The layout constants themselves are probed with every other shared constant
+    (tests/kernels/test_structs.py); the Hit record the traversal returns is 16 bytes."""
+    src = '#include "geometry/traverse.h"\n__kernel void k(__global int* out) {\n    out[0] = (int)sizeof(Hit);\n}\n'
+    out = np.zeros(1, np.int32)
     run(cl_env, build(cl_env, src, {"HAS_TRIANGLES": 1}), "k", 1, out)
-    for (n, expected), got in zip(names, out):
-        assert got == expected, f"{n}: kernel {got}, bvh.py {expected}"
+    assert out[0] == 16
 
 
 def test_build_is_deterministic():
@@ -229,7 +217,7 @@ def test_nonfinite_triangles_are_never_hit(cl_env):
     device, ctx, queue = cl_env
     from causticl.opencl import program
 
-    built = program.build(ctx, device, ["passes/trace_rays.cl"], {**bvh.device_defines(device), **geom.defines()})
+    built = program.build(ctx, device, ["passes/trace_rays.cl"], {**traversal_defines(device), **geom.defines()})
     n = 4096
     rng = np.random.default_rng(10)
     o = np.zeros((n, 4), np.float32)
@@ -270,5 +258,5 @@ def test_stack_bound_holds_for_a_long_chain():
     base = np.array([[0, 0, 0], [1, 0, 0], [0, 1, 0]])
     tris = (base[None] * (1.002**k)[:, None, None] + (1.002 ** (k + 1))[:, None, None] * np.array([1.0, 0, 0])).astype(np.float32)
     geom = bvh.build(tris)
-    assert bvh.check_invariants(geom, tris) == []
-    assert geom.max_stack <= bvh.STACK_SIZE
+    assert check_invariants(geom, tris) == []
+    assert geom.max_stack <= BVH_STACK_SIZE

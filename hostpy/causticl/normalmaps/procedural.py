@@ -16,9 +16,9 @@ each axis is scaled so that the map's own slope standard deviation is the reques
 different per-axis values the map is not exactly a gradient field any more, which a normal map
 need not be.
 
-slope_correlation rho correlates the two slopes (the Sphere's waves map has rho = -0.27, notes 9):
-the frequencies are drawn from N(0, C) with C = [[nu_x^2, rho nu_x nu_y], [rho nu_x nu_y, nu_y^2]],
-an anisotropic spectrum turned off the axes, so the slopes stay a gradient field and their
+slope_correlation rho correlates the two slopes (the waves map of the SMS reference's Sphere scene
+measures rho = -0.27): the frequencies are drawn from N(0, C) with
+C = [[nu_x^2, rho nu_x nu_y], [rho nu_x nu_y, nu_y^2]], an anisotropic spectrum turned off the axes, so the slopes stay a gradient field and their
 correlation is rho in expectation. The height autocorrelation becomes exp(-2 pi^2 r^T C r): along
 each axis still exp(-r^2 / l^2), so l keeps its meaning; a slope's transverse autocorrelation
 becomes (1 - 2 rho^2 r^2 / l^2) exp(-r^2 / l^2). rho = 0 draws exactly the uncorrelated map.

@@ -15,7 +15,7 @@ import pyopencl as cl
 
 from causticl.errors import DeviceError
 from causticl.opencl import cache
-from causticl.opencl.device import Device
+from causticl.opencl.device import Device, traversal_defines
 from causticl.opencl.kernelsrc import assemble
 
 # One work-group size for every kernel: on PoCL each new local size costs about a second of
@@ -54,8 +54,6 @@ def device_defines(device: Device) -> dict[str, int]:
         d["CAUSTICL_POCL"] = 1
     if device.has_fp64:
         d["CAUSTICL_HAS_FP64"] = 1
-    from causticl.upload.bvh import device_defines as traversal_defines
-
     d.update(traversal_defines(device))
     return d
 

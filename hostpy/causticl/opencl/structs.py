@@ -1,9 +1,10 @@
 """numpy twins of the structs in kernels/common/structs.h (and of any kernel file's shared struct).
 
 Each struct is written once here as a field list; the dtype gets C's layout (float4 aligned to
-16 bytes, the size rounded up to the largest alignment). `check_layout` compiles a kernel that
-reports `offsetof` and `sizeof` for every field, so a drift between the two declarations is a
-test failure, not a silent corruption.
+16 bytes, the size rounded up to the largest alignment). `layout_probe_source` writes a kernel
+that reports `offsetof` and `sizeof` for every field (tests/kernels/test_structs.py runs it), so
+a drift between the two declarations is a test failure, not a silent corruption. The kinds and
+flags stored in these structs are opencl/constants.py's.
 """
 
 from __future__ import annotations

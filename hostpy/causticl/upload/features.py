@@ -1,14 +1,16 @@
-"""One function from scene and method to the feature set (design section 4).
+"""One function from scene and method to the feature set: a program carries no code of a feature
+the scene lacks.
 
 Every kernel build takes its `-D` switches from `derive_features` and from nowhere else; code
 for an absent feature is compiled out, and the buffers it would need are not allocated.
 The switch set is kept small so that the number of distinct programs stays small.
 
 The only other defines are the device's own, which no scene changes: program.device_defines adds
-LOCAL_SIZE, CAUSTICL_POCL and CAUSTICL_HAS_FP64 to every build. HAS_MICROFACET is derived inside
-kernels/bsdf/bsdf.h from the rough switches. bench/specialization.py alone forces extra switches
-on (engine.build_program's extra_defines), to time an everything-enabled program.
-tests/test_features.py holds the hand-written feature set of every built-in scene.
+LOCAL_SIZE, CAUSTICL_POCL, CAUSTICL_HAS_FP64 and CAUSTICL_X86_AVX (device.traversal_defines) to
+every build. HAS_MICROFACET is derived inside kernels/bsdf/types.h from the rough switches.
+bench/specialization.py alone forces extra switches on (engine.build_program's extra_defines), to
+time an everything-enabled program.
+tests/upload/test_features.py holds the hand-written feature set of every built-in scene.
 """
 
 from __future__ import annotations

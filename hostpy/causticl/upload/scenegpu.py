@@ -1,7 +1,7 @@
 """Scene model -> the arrays kernels read, and the generated kernel argument list for them.
 
 SCENE_BUFFERS is the single list of scene buffers: it generates the C macros SCENE_ARGS and
-SCENE_INIT (kernels/scene.h includes them) and drives what the host allocates, so a buffer a
+SCENE_INIT (kernels/scene/scene.h includes them) and drives what the host allocates, so a buffer a
 feature does not need is neither a kernel argument nor device memory.
 """
 
@@ -14,10 +14,30 @@ import numpy as np
 import pyopencl as cl
 
 from causticl.errors import DeviceError, InputError
+from causticl.imageio import read_image
 from causticl.opencl import structs
+from causticl.opencl.constants import (
+    FILTER_BOX,
+    FILTER_GAUSSIAN,
+    LIGHT_CAUSTIC,
+    LIGHT_KIND,
+    MAT_GGX,
+    MAT_KIND,
+    MAT_SAMPLE_VISIBLE,
+    MAT_TWOSIDED,
+    SHAPE_BOUNCER,
+    SHAPE_CASTER,
+    SHAPE_FLIP_NORMALS,
+    SHAPE_HAS_NORMALS,
+    SHAPE_HAS_UV,
+    SHAPE_KIND,
+    SHAPE_RECEIVER,
+    TEX_KIND,
+)
 from causticl.scene.model import Scene, Shape
 from causticl.upload import bvh
 from causticl.upload.features import FeatureSet
+from causticl.upload.normalmaps import scene_normalmaps
 
 # (C parameter type, argument name, field of SceneData it fills, the feature switch it needs: None
 # for always, a name, or a tuple of names all needed)
@@ -35,18 +55,12 @@ SCENE_BUFFERS: list[tuple[str, str, str, str | tuple[str, ...] | None]] = [
     ("__global const float4*", "tex_texels", "tex.texels", "HAS_TEXTURES"),
     ("__global const NormalMapInfo*", "nm_infos", "nm_infos", "HAS_NORMALMAP"),
     ("__global const float4*", "nm_texels", "nm_texels", "HAS_NORMALMAP"),
-    # slope moments feed only the two-stage walk's LEAN sampling (kernels/sms_core.h)
+    # slope moments feed only the two-stage walk's LEAN sampling (kernels/integrator/sms_core.h)
     ("__global const float4*", "nm_moments", "nm_moments", ("HAS_NORMALMAP", "SMS")),
     ("__global const Light*", "lights", "lights", None),
     ("__global const CameraParams*", "camera", "cam", None),
     ("__global const SceneConsts*", "consts", "consts", None),
 ]
-
-_SHAPE_KIND = {"mesh": 0, "rectangle": 1, "disk": 2, "sphere": 3, "cylinder": 4}
-_MAT_KIND = {"diffuse": 0, "conductor": 1, "roughconductor": 2, "dielectric": 3, "roughdielectric": 4}
-_LIGHT_KIND = {"area": 0, "point": 1, "directional": 2, "constant": 3}
-_TEX_KIND = {"bitmap": 0, "checker": 1, "tiles": 2}
-
 
 def buffer_needed(feat, features: FeatureSet) -> bool:
     """Whether a SCENE_BUFFERS row's switch (None, a name or a tuple of names) is on."""
@@ -102,7 +116,7 @@ def analytic_prim(s: Shape) -> np.ndarray:
     """AnalyticPrim record and the area of an analytic shape."""
     p = structs.zeros("AnalyticPrim", 1)[0]
     m = np.asarray(s.to_world, dtype=np.float64)
-    p["kind"] = _SHAPE_KIND[s.kind]
+    p["kind"] = SHAPE_KIND[s.kind]
     if s.kind in ("rectangle", "disk"):
         c, ax, ay = m[:3, 3], m[:3, 0], m[:3, 1]
         minv = np.linalg.inv(m[:3, :3])
@@ -175,8 +189,6 @@ def bitmap_texels(t) -> np.ndarray:
         return np.asarray(t.data, dtype=np.float32)
     if not t.filename:
         raise InputError("a bitmap texture has neither data nor a file name")
-    from causticl.imageio import read_image
-
     rgb = read_image(t.filename).astype(np.float64)
     if not t.raw:
         rgb = srgb_decode(rgb)
@@ -193,7 +205,7 @@ def _texture_arrays(scene: Scene) -> tuple[np.ndarray, np.ndarray, dict[int, int
         if mat.kind != "diffuse" or t.kind == "constant":
             continue
         rec = structs.zeros("TextureInfo", 1)[0]
-        rec["kind"] = _TEX_KIND[t.kind]
+        rec["kind"] = TEX_KIND[t.kind]
         rec["color0"], rec["color1"] = _f4(t.color0), _f4(t.color1)
         uvm = np.asarray(t.uv_transform, dtype=np.float64)
         rec["uv_row0"], rec["uv_row1"] = _f4(uvm[0]), _f4(uvm[1])
@@ -217,14 +229,14 @@ def _material_array(scene: Scene, tex_index: dict[int, int], nm_index: dict[int,
     out = structs.zeros("Material", len(scene.materials))
     for i, m in enumerate(scene.materials):
         r = out[i]
-        r["kind"] = _MAT_KIND[m.kind]
+        r["kind"] = MAT_KIND[m.kind]
         flags = 0
         if m.twosided:
-            flags |= 1
+            flags |= MAT_TWOSIDED
         if m.distribution == "ggx":
-            flags |= 2
+            flags |= MAT_GGX
         if m.sample_visible:
-            flags |= 4
+            flags |= MAT_SAMPLE_VISIBLE
         r["flags"] = flags
         r["texture"] = tex_index.get(i, -1)
         r["normalmap"] = nm_index.get(i, -1)
@@ -272,7 +284,7 @@ def _camera_array(scene: Scene) -> np.ndarray:
     cx, cy = cam.crop_offset if cam.crop_size else (0, 0)
     r["crop_x"], r["crop_y"] = cx, cy
     r["width"], r["height"] = scene.width, scene.height
-    r["filter"] = 1 if cam.rfilter == "gaussian" else 0
+    r["filter"] = FILTER_GAUSSIAN if cam.rfilter == "gaussian" else FILTER_BOX
     r["filter_stddev"] = cam.filter_stddev
     r["near_clip"], r["far_clip"] = cam.near_clip, cam.far_clip
     return r
@@ -286,112 +298,128 @@ def check_area_lights(scene: Scene) -> None:
             raise InputError(f"emitter {i}: area light attached to shape {e.shape}, but the scene has {len(scene.shapes)} shapes")
 
 
-def host_scene(scene: Scene, features: FeatureSet, frame: int = 0, normalmap_cache: dict | None = None) -> HostScene:
-    """Every array the kernels need, laid out for them; nothing for absent features."""
-    tri_pos, tri_idx, vpos, vn, vuv = [], [], [], [], []
+@dataclass
+class _Geometry:
+    """The shapes' geometry gathered for the buffers, in shape order."""
+
+    tri_pos: list = field(default_factory=list)  # (T_s, 3, 3) world positions per mesh
+    tri_idx: list = field(default_factory=list)  # (T_s, 4) vertex indices and shape
+    vpos: list = field(default_factory=list)
+    vn: list = field(default_factory=list)
+    vuv: list = field(default_factory=list)
+    shape_tris: list = field(default_factory=list)
+    shape_cdf: list = field(default_factory=list)
+    analytic: list = field(default_factory=list)  # AnalyticPrim records
+    num_vertices: int = 0
+    num_triangles: int = 0
+
+
+def _shape_flags(s: Shape, scene: Scene) -> int:
+    flags = 0
+    if s.flip_normals:
+        flags |= SHAPE_FLIP_NORMALS
+    if shape_is_caster(s, scene):
+        flags |= SHAPE_CASTER
+    if shape_is_receiver(s, scene):
+        flags |= SHAPE_RECEIVER
+    if s.bouncer:
+        flags |= SHAPE_BOUNCER
+    return flags
+
+
+def _add_mesh(geo: _Geometry, s: Shape, si: int, rec) -> tuple[int, np.ndarray, np.ndarray]:
+    """Appends a mesh's triangles and vertices; fills its ShapeInfo's range and area. Returns its
+    vertex-attribute flags and its box."""
+    flags = 0
+    v = np.asarray(s.vertices, dtype=np.float64)
+    f = np.asarray(s.faces, dtype=np.int64)
+    tris = v[f]
+    geo.tri_pos.append(tris)
+    idx = np.zeros((len(f), 4), np.int32)
+    idx[:, :3] = f + geo.num_vertices
+    idx[:, 3] = si
+    geo.tri_idx.append(idx)
+    geo.vpos.append(v)
+    if s.normals is not None:
+        flags |= SHAPE_HAS_NORMALS
+        geo.vn.append(np.asarray(s.normals, dtype=np.float64))
+    else:
+        geo.vn.append(np.zeros_like(v))
+    if s.uvs is not None:
+        flags |= SHAPE_HAS_UV
+        geo.vuv.append(np.asarray(s.uvs, dtype=np.float64))
+    else:
+        geo.vuv.append(np.zeros((len(v), 2)))
+    areas = 0.5 * np.linalg.norm(np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0]), axis=1)
+    total = float(areas.sum())
+    cdf = np.cumsum(areas) / total if total > 0 else np.linspace(1.0 / len(f), 1.0, len(f))
+    cdf[-1] = 1.0
+    # Each mesh's triangle list is its own triangles in order, so the list position is the id.
+    rec["prim_begin"], rec["prim_count"] = geo.num_triangles, len(f)
+    geo.shape_tris.append(np.arange(geo.num_triangles, geo.num_triangles + len(f), dtype=np.int32))
+    geo.shape_cdf.append(cdf.astype(np.float32))
+    rec["area"] = total
+    geo.num_vertices += len(v)
+    geo.num_triangles += len(f)
+    return flags, v.min(0), v.max(0)
+
+
+def _shape_array(scene: Scene) -> tuple[np.ndarray, _Geometry, np.ndarray, np.ndarray]:
+    """ShapeInfo per shape, the geometry behind them and the scene box (lo, hi)."""
     shapes = structs.zeros("ShapeInfo", len(scene.shapes))
-    analytic = []
-    shape_tris, shape_cdf = [], []
-    nv = nt = tri_list_len = 0
+    geo = _Geometry()
     lo = np.full(3, np.inf)
     hi = np.full(3, -np.inf)
-    check_area_lights(scene)
     light_of_shape = {e.shape: i for i, e in enumerate(scene.emitters) if e.kind == "area"}
     for si, s in enumerate(scene.shapes):
         rec = shapes[si]
-        rec["kind"] = _SHAPE_KIND[s.kind]
+        rec["kind"] = SHAPE_KIND[s.kind]
         rec["material"] = s.material
         rec["emitter"] = light_of_shape.get(si, -1)
-        flags = 0
-        if s.flip_normals:
-            flags |= 1
-        if shape_is_caster(s, scene):
-            flags |= 2
-        if shape_is_receiver(s, scene):
-            flags |= 4
-        if s.bouncer:
-            flags |= 8
+        flags = _shape_flags(s, scene)
         if s.kind == "mesh":
-            v = np.asarray(s.vertices, dtype=np.float64)
-            f = np.asarray(s.faces, dtype=np.int64)
-            tris = v[f]
-            tri_pos.append(tris)
-            idx = np.zeros((len(f), 4), np.int32)
-            idx[:, :3] = f + nv
-            idx[:, 3] = si
-            tri_idx.append(idx)
-            vpos.append(v)
-            if s.normals is not None:
-                flags |= 16
-                vn.append(np.asarray(s.normals, dtype=np.float64))
-            else:
-                vn.append(np.zeros_like(v))
-            if s.uvs is not None:
-                flags |= 32
-                vuv.append(np.asarray(s.uvs, dtype=np.float64))
-            else:
-                vuv.append(np.zeros((len(v), 2)))
-            areas = 0.5 * np.linalg.norm(np.cross(tris[:, 1] - tris[:, 0], tris[:, 2] - tris[:, 0]), axis=1)
-            total = float(areas.sum())
-            cdf = np.cumsum(areas) / total if total > 0 else np.linspace(1.0 / len(f), 1.0, len(f))
-            cdf[-1] = 1.0
-            rec["prim_begin"], rec["prim_count"] = tri_list_len, len(f)
-            tri_list_len += len(f)
-            shape_tris.append(np.arange(nt, nt + len(f), dtype=np.int32))
-            shape_cdf.append(cdf.astype(np.float32))
-            rec["area"] = total
-            b0, b1 = v.min(0), v.max(0)
-            nv += len(v)
-            nt += len(f)
+            mesh_flags, b0, b1 = _add_mesh(geo, s, si, rec)
+            flags |= mesh_flags
         else:
-            rec["prim_begin"], rec["prim_count"] = len(analytic), 1
+            rec["prim_begin"], rec["prim_count"] = len(geo.analytic), 1
             p = analytic_prim(s)
             p["shape"] = si
-            analytic.append(p)
+            geo.analytic.append(p)
             rec["area"] = analytic_area(s)
             b0, b1 = analytic_bbox(s)
         rec["flags"] = flags
         rec["inv_area"] = 1.0 / rec["area"] if rec["area"] > 0 else 0.0
         rec["bbox_min"], rec["bbox_max"] = _f4(b0), _f4(b1)
         lo, hi = np.minimum(lo, b0), np.maximum(hi, b1)
-    for e in scene.emitters:
-        if e.kind == "point":
-            lo, hi = np.minimum(lo, e.position), np.maximum(hi, e.position)
-    radius = 0.5 * float(np.linalg.norm(hi - lo)) if np.all(np.isfinite(lo)) else 1.0
+    return shapes, geo, lo, hi
 
-    arrays: dict[str, np.ndarray] = {"shapes": shapes}
-    arrays["analytic"] = np.array(analytic, dtype=structs.DTYPES["AnalyticPrim"]) if analytic else structs.zeros("AnalyticPrim", 1)
-    triangles = np.concatenate(tri_pos) if tri_pos else np.zeros((0, 3, 3))
-    if features.has("HAS_TRIANGLES"):
-        # The switch without meshes (bench/specialization.py's everything-enabled program) gets
-        # empty arrays: upload() turns them into one-element placeholders.
-        def cat(parts, empty_shape, dtype):
-            return np.concatenate(parts).astype(dtype) if parts else np.zeros(empty_shape, dtype)
 
-        arrays["tri_vidx"] = cat(tri_idx, (0, 4), np.int32)
-        arrays["vert_pos"] = cat([np.c_[a, np.zeros(len(a))] for a in vpos], (0, 4), np.float32)
-        arrays["vert_n"] = cat([np.c_[a, np.zeros(len(a))] for a in vn], (0, 4), np.float32)
-        arrays["vert_uv"] = cat(vuv, (0, 2), np.float32)
-        arrays["shape_tris"] = cat(shape_tris, (0,), np.int32)
-        arrays["shape_tri_cdf"] = cat(shape_cdf, (0,), np.float32)
-    tex_index: dict[int, int] = {}
-    if features.has("HAS_TEXTURES"):
-        arrays["tex_infos"], arrays["tex_texels"], tex_index = _texture_arrays(scene)
-    nm_index: dict[int, int] = {}
-    if features.has("HAS_NORMALMAP"):
-        from causticl.normalmaps import convert as normalmap
+def _triangle_arrays(geo: _Geometry) -> dict[str, np.ndarray]:
+    # The switch without meshes (bench/specialization.py's everything-enabled program) gets
+    # empty arrays: upload() turns them into one-element placeholders.
+    def cat(parts, empty_shape, dtype):
+        return np.concatenate(parts).astype(dtype) if parts else np.zeros(empty_shape, dtype)
 
-        arrays["nm_infos"], arrays["nm_texels"], arrays["nm_moments"], nm_index = normalmap.scene_normalmaps(scene, frame=frame, cache=normalmap_cache)
-    arrays["materials"] = _material_array(scene, tex_index, nm_index)
+    return {
+        "tri_vidx": cat(geo.tri_idx, (0, 4), np.int32),
+        "vert_pos": cat([np.c_[a, np.zeros(len(a))] for a in geo.vpos], (0, 4), np.float32),
+        "vert_n": cat([np.c_[a, np.zeros(len(a))] for a in geo.vn], (0, 4), np.float32),
+        "vert_uv": cat(geo.vuv, (0, 2), np.float32),
+        "shape_tris": cat(geo.shape_tris, (0,), np.int32),
+        "shape_tri_cdf": cat(geo.shape_cdf, (0,), np.float32),
+    }
 
+
+def _light_array(scene: Scene) -> tuple[np.ndarray, int]:
+    """Light per emitter, and the index of the constant environment light (-1 for none)."""
     lights = structs.zeros("Light", len(scene.emitters))
     env = -1
     for i, e in enumerate(scene.emitters):
         r = lights[i]
-        r["kind"] = _LIGHT_KIND[e.kind]
+        r["kind"] = LIGHT_KIND[e.kind]
         r["shape"] = -1 if e.shape is None else e.shape
         r["select_pdf"] = 1.0 / len(scene.emitters)
-        r["flags"] = 1 if e.caustic else 0
+        r["flags"] = LIGHT_CAUSTIC if e.caustic else 0
         if e.kind in ("area", "constant"):
             r["radiance"] = _f4(e.radiance)
         elif e.kind == "point":
@@ -400,22 +428,53 @@ def host_scene(scene: Scene, features: FeatureSet, frame: int = 0, normalmap_cac
             r["radiance"], r["direction"] = _f4(e.irradiance), _f4(_unit(e.direction))
         if e.kind == "constant":
             env = i
-    arrays["lights"] = lights
-    arrays["camera"] = _camera_array(scene)
+    return lights, env
 
+
+def _consts_array(
+    scene: Scene, box: tuple[np.ndarray, np.ndarray], radius: float, num_triangles: int, num_analytic: int, env: int
+) -> np.ndarray:
     consts = structs.zeros("SceneConsts", 1)
     c = consts[0]
-    c["bbox_min"], c["bbox_max"] = _f4(lo), _f4(hi)
+    c["bbox_min"], c["bbox_max"] = _f4(box[0]), _f4(box[1])
     c["scene_radius"] = radius
     c["num_lights"] = len(scene.emitters)
     c["num_shapes"] = len(scene.shapes)
-    c["num_triangles"] = len(triangles)
-    c["num_analytic"] = len(analytic)
+    c["num_triangles"] = num_triangles
+    c["num_analytic"] = num_analytic
     c["env_light"] = env
     c["max_depth"] = scene.render.max_depth
     c["rr_depth"] = scene.render.rr_depth
+    return consts
+
+
+def host_scene(scene: Scene, features: FeatureSet, frame: int = 0, normalmap_cache: dict | None = None) -> HostScene:
+    """Every array the kernels need, laid out for them; nothing for absent features."""
+    check_area_lights(scene)
+    shapes, geo, lo, hi = _shape_array(scene)
+    for e in scene.emitters:
+        if e.kind == "point":
+            lo, hi = np.minimum(lo, e.position), np.maximum(hi, e.position)
+    radius = 0.5 * float(np.linalg.norm(hi - lo)) if np.all(np.isfinite(lo)) else 1.0
+
+    arrays: dict[str, np.ndarray] = {"shapes": shapes}
+    n_analytic = len(geo.analytic)
+    arrays["analytic"] = np.array(geo.analytic, dtype=structs.DTYPES["AnalyticPrim"]) if n_analytic else structs.zeros("AnalyticPrim", 1)
+    triangles = np.concatenate(geo.tri_pos) if geo.tri_pos else np.zeros((0, 3, 3))
+    if features.has("HAS_TRIANGLES"):
+        arrays.update(_triangle_arrays(geo))
+    tex_index: dict[int, int] = {}
+    if features.has("HAS_TEXTURES"):
+        arrays["tex_infos"], arrays["tex_texels"], tex_index = _texture_arrays(scene)
+    nm_index: dict[int, int] = {}
+    if features.has("HAS_NORMALMAP"):
+        arrays["nm_infos"], arrays["nm_texels"], arrays["nm_moments"], nm_index = scene_normalmaps(scene, frame=frame, cache=normalmap_cache)
+    arrays["materials"] = _material_array(scene, tex_index, nm_index)
+    arrays["lights"], env = _light_array(scene)
+    arrays["camera"] = _camera_array(scene)
+    consts = _consts_array(scene, (lo, hi), radius, len(triangles), n_analytic, env)
     arrays["consts"] = consts
-    return HostScene(arrays, triangles, arrays["analytic"][: len(analytic)], consts, radius, (lo, hi))
+    return HostScene(arrays, triangles, arrays["analytic"][:n_analytic], consts, radius, (lo, hi))
 
 
 @dataclass
