@@ -6,7 +6,7 @@ import pyopencl as cl
 import pytest
 
 from causticl.opencl import kernelsrc
-from causticl.rendering.engine import integrator_class
+from causticl.integrators.registry import integrator_class
 from causticl.scene import load_scene
 from causticl.upload import scenegpu
 from causticl.upload.features import derive_features

@@ -1,14 +1,45 @@
-"""What every method shares: pass buffers, the path-tracing pass kernel, reading a pass back."""
+"""What every method shares: pass buffers, the path-tracing pass kernel, reading a pass back,
+and the table of integrator classes by the method names they serve.
+
+An integrator does not own the image. It hands each launch's per-pixel sums to a `PassSink`
+that its caller passes in (the rendering layer's Film, which accumulates them in float64); so
+this layer needs nothing from the rendering layer above it, and a test may pass any object with
+an `add_pass` method.
+"""
 
 from __future__ import annotations
 
 from dataclasses import dataclass
+from typing import Protocol
 
 import numpy as np
 import pyopencl as cl
 
 from causticl.opencl.program import LOCAL_SIZE, BuiltProgram
-from causticl.rendering.film import Film
+
+# Method name -> the integrator class that renders it, in the spirit of Mitsuba 3's
+# register_integrator: each integrator module registers its classes with @register_integrator,
+# and causticl.integrators.registry looks them up (and checks that every method has one).
+INTEGRATORS: dict[str, type] = {}
+
+
+def register_integrator(*methods: str):
+    """Class decorator: `cls` renders `methods`; a method has exactly one class."""
+
+    def register(cls: type) -> type:
+        for m in methods:
+            if m in INTEGRATORS:
+                raise ValueError(f"method '{m}' is served by {INTEGRATORS[m].__name__} already")
+            INTEGRATORS[m] = cls
+        return cls
+
+    return register
+
+
+class PassSink(Protocol):
+    """Where an integrator hands a launch's per-pixel sums (rendering.film.Film is one)."""
+
+    def add_pass(self, tile: "Tile", rgb_count: np.ndarray, nonfinite: np.ndarray, caustic: np.ndarray | None = None) -> None: ...
 
 
 def global_size(n: int) -> int:
@@ -61,11 +92,16 @@ def morton_tiles(width: int, height: int, size: int) -> list[Tile]:
     return sorted(tiles, key=lambda t: _morton2(t.x // size, t.y // size))
 
 
+@register_integrator("pt")
 class PassIntegrator:
     """A method that renders in passes of `spp` samples per pixel over a pixel range."""
 
     entries: list[str] = ["passes/pt.cl"]
     name = "pt"
+    # Whether each device of a group must keep the same tiles pass after pass (state that lives
+    # on the device that made it, such as reuse's path records), rather than take tiles from a
+    # shared queue.
+    needs_static_tiles = False
 
     def __init__(self, ctx: cl.Context, queue: cl.CommandQueue, program: BuiltProgram, devscene, features, scene):
         self.ctx, self.queue, self.program = ctx, queue, program
@@ -132,7 +168,7 @@ class PassIntegrator:
             *self.pt_extra_args(),
         )
 
-    def read_pass(self, film: Film, tile: Tile) -> None:
+    def read_pass(self, film: PassSink, tile: Tile) -> None:
         count = tile.count
         cl.enqueue_copy(self.queue, self.host_rgb[:count], self.out_rgb)
         cl.enqueue_copy(self.queue, self.host_nonfinite[:count], self.out_nonfinite)
@@ -146,7 +182,7 @@ class PassIntegrator:
             self.host_caustic[:count] if self.caustics else None,
         )
 
-    def run_pass(self, film: Film, tiles: list[Tile], sample_offset: int, spp: int, seed: int, until=None) -> int:
+    def run_pass(self, film: PassSink, tiles: list[Tile], sample_offset: int, spp: int, seed: int, until=None) -> int:
         """Renders `spp` samples of every tile; returns how many tiles were done. `until`: a
         function called after each tile, true when the rest of the pass must be left (a time
         budget that a whole pass of a slow method would overrun)."""
@@ -156,12 +192,26 @@ class PassIntegrator:
                 return k + 1
         return len(tiles)
 
-    def render_tile(self, film: Film, tile: Tile, sample_offset: int, spp: int, seed: int) -> None:
+    def render_tile(self, film: PassSink, tile: Tile, sample_offset: int, spp: int, seed: int) -> None:
         self.enqueue_pt(tile, sample_offset, spp, seed)
         self.read_pass(film, tile)
 
     def method_stats(self) -> dict:
         return {}
+
+    @classmethod
+    def merged_method_stats(cls, integrators: list) -> dict:
+        """The method's stats of a frame rendered by several devices (one integrator each)."""
+        return integrators[0].method_stats()
+
+    def frame_ready(self) -> bool:
+        """Whether the frame's per-frame state exists (reuse: phase 1's records); a method
+        without any is always ready."""
+        return True
+
+    def discard_frame_state(self) -> None:
+        """Forgets the frame's per-frame state, so the next pass makes it again (a device of a
+        group that takes a new share of the tiles)."""
 
     def new_frame(self, scene, devscene) -> None:
         """The next frame of a sequence: same program and pass buffers, the frame's scene buffers."""

@@ -1,6 +1,6 @@
 """Method `reuse` (Xu, Wang and Wang): phase 1 records the specular paths biased SMS finds at a
 low sample rate; phase 2 starts the manifold walks of every pixel from the records of its reuse
-range (kernels/reuse.cl). Records of the previous frame can be merged in (temporal reuse).
+range (kernels/passes/reuse.cl). Records of the previous frame can be merged in (temporal reuse).
 
 The record pool is packed on the host after phase 1 (each chunk's per-pixel scratch is read
 back and compacted), so its size is the number of records found, not a per-pixel worst case."""
@@ -11,17 +11,22 @@ import numpy as np
 import pyopencl as cl
 
 from causticl.errors import InputError
+from causticl.integrators.base import register_integrator
 from causticl.integrators.sms import (
     SMS_MAX_SPP_PER_LAUNCH,
     SMS_REQUESTS_PER_SAMPLE,
     SMS_STATS_N,
     STAT,
     SMSIntegrator,
+    chunk_pixels,
     manifold_stats,
 )
 from causticl.opencl.program import LOCAL_SIZE
+from causticl.upload.scenegpu import check_plan
 
-REUSE_SCRATCH = 16  # kernels/reuse.cl
+# The kernel's numbers (kernels/passes/reuse.cl): records one pixel collects in phase 1, and the
+# size of a record (a float4). tests/integrators/test_kernel_constants.py checks them against it.
+REUSE_SCRATCH = 16
 RECORD_BYTES = 16
 # Phase 1 draws its samples from its own streams, so phase 2's samples stay independent of them.
 PHASE1_SEED_SALT = 0x6A09E667
@@ -30,8 +35,11 @@ PHASE1_SEED_SALT = 0x6A09E667
 TEMPORAL_POOL_HEADROOM = 3
 
 
+@register_integrator("reuse")
 class ReuseIntegrator(SMSIntegrator):
     entries = ["passes/pt.cl", "passes/reuse.cl"]
+    # A tile's path records live on the device that recorded them.
+    needs_static_tiles = True
 
     def __init__(self, ctx, queue, program, devscene, features, scene):
         rp = scene.reuse
@@ -61,7 +69,7 @@ class ReuseIntegrator(SMSIntegrator):
         self.records_truncated = 0
         self.record_kernel = program.kernel("reuse_record")
         self.reuse_kernel = program.kernel("reuse_pass")
-        self.frame_ready = False
+        self._records_ready = False  # phase 1 has run for this frame (frame_ready)
         # Temporal reuse: the previous frame's pool, offsets and counts (double-buffered with the
         # current ones), and a pool capacity fixed at the first frame so that device memory does
         # not grow over a sequence.
@@ -72,6 +80,12 @@ class ReuseIntegrator(SMSIntegrator):
     def enable_temporal(self) -> None:
         self.temporal = True
 
+    def frame_ready(self) -> bool:
+        return self._records_ready
+
+    def discard_frame_state(self) -> None:
+        self._records_ready = False
+
     def frame_phase1_spp(self) -> int:
         """Phase 1's sample rate this frame: lower once the previous frame's records are merged
         in, which already hold most of the paths a full-rate phase 1 would find."""
@@ -81,7 +95,7 @@ class ReuseIntegrator(SMSIntegrator):
         super().new_frame(scene, devscene)
         self.phase1_totals[:] = 0
         self.records_truncated = 0
-        if self.temporal and self.frame_ready:
+        if self.temporal and self._records_ready:
             cur = (self.pool, self.offsets, self.counts, self.host_offsets.copy(), self.host_counts.copy())
             if self.prev is None:
                 mf = cl.mem_flags
@@ -90,7 +104,7 @@ class ReuseIntegrator(SMSIntegrator):
             # Swap: this frame's pool becomes the previous one, the old previous buffers are reused.
             self.pool, self.offsets, self.counts = self.prev[0], self.prev[1], self.prev[2]
             self.prev = cur
-        self.frame_ready = False
+        self._records_ready = False
 
     @classmethod
     def request_slots(cls, scene) -> int:
@@ -98,8 +112,6 @@ class ReuseIntegrator(SMSIntegrator):
 
     @classmethod
     def pass_plan(cls, scene, features):
-        from causticl.integrators.sms import chunk_pixels
-
         n = scene.width * scene.height
         chunk = chunk_pixels(n, cls.request_slots(scene))
         plan = super().pass_plan(scene, features)
@@ -121,7 +133,7 @@ class ReuseIntegrator(SMSIntegrator):
         self.host_offsets[:] = 0
         self.phase1_totals[:] = 0
         self.pool, self.pool_capacity, self.stored = None, 0, 0
-        self.frame_ready = False
+        self._records_ready = False
 
     # ---- phase 1 ----
     def _record_tile(self, tile, seed: int) -> tuple[np.ndarray, np.ndarray]:
@@ -167,7 +179,7 @@ class ReuseIntegrator(SMSIntegrator):
         self.stored = len(records)
         self.host_records = records  # (stored, 4): what phase 2 reads, kept for inspection
         self.upload_pool(records)
-        self.frame_ready = True
+        self._records_ready = True
 
     def upload_pool(self, records: np.ndarray) -> None:
         mf = cl.mem_flags
@@ -200,15 +212,13 @@ class ReuseIntegrator(SMSIntegrator):
         self.reuse_kernel(self.queue, (tile.global_size,), (LOCAL_SIZE,), *self.devscene.args, *args)
 
     def run_pass(self, film, tiles, sample_offset, spp, seed, until=None):
-        if not self.frame_ready:
+        if not self._records_ready:
             self.record_phase(seed, tiles)
         return super().run_pass(film, tiles, sample_offset, spp, seed, until)
 
     def _pool_buffer(self, capacity: int) -> cl.Buffer:
         """The record pool, sized only after phase 1 has counted the records: checked against the
         device's limits like the planned buffers."""
-        from causticl.upload.scenegpu import check_plan
-
         check_plan([("reuse.pool", capacity * RECORD_BYTES)], self.program.device, [("reuse.previous_pool", capacity * RECORD_BYTES if self.prev else 0)])
         return cl.Buffer(self.ctx, cl.mem_flags.READ_WRITE, capacity * RECORD_BYTES)
 

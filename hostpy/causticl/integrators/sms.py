@@ -1,5 +1,5 @@
 """Methods sms, sms-unbiased and mnee: the path pass writes SMS requests at receiver vertices,
-the SMS pass (kernels/sms.cl) evaluates them pixel by pixel. The frame is processed in chunks of
+the SMS pass (kernels/passes/sms.cl) evaluates them pixel by pixel. The frame is processed in chunks of
 pixels so that the request buffer stays bounded whatever the resolution."""
 
 from __future__ import annotations
@@ -7,7 +7,7 @@ from __future__ import annotations
 import numpy as np
 import pyopencl as cl
 
-from causticl.integrators.base import PassIntegrator
+from causticl.integrators.base import PassIntegrator, register_integrator
 from causticl.opencl import structs
 from causticl.opencl.program import LOCAL_SIZE
 
@@ -24,7 +24,8 @@ structs.register(
     "integrator/sms.h",
 )
 
-# kernels/sms.h
+# The kernels' numbers (kernels/integrator/sms.h, SMS_*): tests/integrators/test_kernel_constants.py
+# has a kernel write its own values and compares them with these.
 SMS_REQUESTS_PER_SAMPLE = 2
 SMS_STATS_N = 28
 STAT = {
@@ -47,8 +48,8 @@ STAT = {
     "duplicates": 26,
     "duplicate_iterations": 27,
 }
-FAILURE0 = 11
-# kernels/manifold/walk_impl.h WALK_* codes, in order.
+FAILURE0 = 11  # SMS_STAT_FAILURE0: the counter of failure cause c is FAILURE0 + c
+# The walk's failure causes: CAUSES[c] is kernels/manifold/walk_impl.h's WALK_* code c.
 CAUSES = ["success", "missed", "singular", "tir", "no_progress", "budget", "wrong_event", "degenerate", "occluded", "other_shape"]
 
 # Path samples per pixel in one launch, and the request-buffer budget that sizes the chunks.
@@ -108,6 +109,7 @@ def chunk_pixels(num_pixels: int, spp: int) -> int:
     return min(num_pixels, n)
 
 
+@register_integrator("sms", "sms-unbiased", "mnee")
 class SMSIntegrator(PassIntegrator):
     entries = ["passes/pt.cl", "passes/sms.cl"]
 
@@ -182,6 +184,11 @@ class SMSIntegrator(PassIntegrator):
     def method_stats(self) -> dict:
         return self.method_stats_from(self.totals, [self])
 
+    @classmethod
+    def merged_method_stats(cls, integrators: list) -> dict:
+        """Their counters added."""
+        return integrators[0].method_stats_from(sum(i.totals for i in integrators), integrators)
+
     def method_stats_from(self, totals: np.ndarray, integrators: list) -> dict:
         return {"manifold": manifold_stats(totals)}
 
@@ -195,20 +202,3 @@ class SMSIntegrator(PassIntegrator):
     def load_state(self, state: dict) -> None:
         self.totals[:] = state["totals"]
 
-
-def integrator_for(method: str):
-    if method in ("sms", "sms-unbiased", "mnee"):
-        return SMSIntegrator
-    if method == "reuse":
-        from causticl.integrators.reuse import ReuseIntegrator
-
-        return ReuseIntegrator
-    raise ValueError(method)
-
-
-def merged_method_stats(integrators: list) -> dict:
-    """The method's stats of a frame rendered by several devices: their counters added."""
-    first = integrators[0]
-    if not hasattr(first, "totals"):
-        return first.method_stats()
-    return first.method_stats_from(sum(i.totals for i in integrators), integrators)

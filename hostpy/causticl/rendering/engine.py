@@ -10,17 +10,25 @@ import time as _time
 from dataclasses import dataclass, field
 
 import numpy as np
+import pyopencl as cl
 
 from causticl.version import __version__
 from causticl.errors import InputError
+from causticl.imageio import read_image
+from causticl.integrators.base import PassIntegrator
+from causticl.integrators.registry import integrator_class
 from causticl.opencl import program
 from causticl.opencl.context import context_and_queue
-from causticl.opencl.device import select_devices
+from causticl.opencl.device import Device, select_devices
+from causticl.opencl.program import BuiltProgram
+from causticl.rendering import checkpoint as ckpt
 from causticl.rendering.film import Film, relmse, rmse
+from causticl.rendering.multidevice import DeviceGroup, open_group
 from causticl.scene import loader
 from causticl.scene.model import Scene
 from causticl.upload import scenegpu
 from causticl.upload.features import FeatureSet, derive_features
+from causticl.upload.scenegpu import DeviceScene
 
 # Samples (pixels x spp) in a full-size pass: about a quarter second of path tracing on two CPU
 # cores, short enough that a time budget is met closely and the progress bar moves, long enough
@@ -29,23 +37,12 @@ from causticl.upload.features import FeatureSet, derive_features
 # the same way every time: same seed, same image, bitwise, also when resumed or split.
 PASS_SAMPLES = 1 << 19
 DEFAULT_SPP = 16
-# Error-vs-time samples (design 6): one after the first pass, then each time the elapsed time
-# has doubled, and one at the end.
+# Error-vs-time samples (the error curves of `causticl compare`): one after the first pass, then
+# each time the elapsed time has doubled, and one at the end.
 PROGRESS_GROWTH = 2.0
 # Tile size under a time budget: a tenth of a second or so of the slowest method on two cores.
 TIME_TILE_PIXELS = 1 << 13
 MAX_SPP = loader.MAX_SPP  # far beyond any render; guards integer sample offsets
-
-
-def integrator_class(method: str, features):
-    """The integrator for a method; a scene without specular casters needs no SMS at all."""
-    from causticl.integrators.base import PassIntegrator
-
-    if method == "pt" or not features.has("SMS"):
-        return PassIntegrator
-    from causticl.integrators import sms
-
-    return sms.integrator_for(method)
 
 
 def next_pass_spp(done: int, num_pixels: int) -> int:
@@ -79,8 +76,6 @@ def load_reference(reference, width: int, height: int) -> np.ndarray | None:
     if isinstance(reference, np.ndarray):
         ref = reference
     else:
-        from causticl.imageio import read_image
-
         ref = read_image(str(reference))
     ref = np.asarray(ref, dtype=np.float32)[..., :3]
     if ref.shape[:2] != (height, width):
@@ -94,13 +89,13 @@ class Session:
 
     scene: Scene
     method: str
-    device: object
-    features: object
-    built: object
-    devscene: object
-    integrator: object
-    extra_plan: list
-    ctx: object = None
+    device: Device
+    features: FeatureSet
+    built: BuiltProgram
+    devscene: DeviceScene
+    integrator: PassIntegrator
+    extra_plan: list[tuple[str, int]]
+    ctx: cl.Context | None = None
     prime_s: float = 0.0  # first launch of every kernel (the driver's native code generation)
 
     @property
@@ -203,7 +198,8 @@ def render(
     resume=None,
     split_devices: int | None = None,
 ) -> RenderResult:
-    """Renders `scene` (design 5.2). checkpoint=(path, seconds) saves the film periodically and
+    """Renders `scene` with `method` (default: the scene's) to a sample budget `spp` or a time
+    budget `time` in seconds (default: the scene's, else DEFAULT_SPP). checkpoint=(path, seconds) saves the film periodically and
     on interruption; resume=path continues a checkpointed render. `device` may name several
     devices (or `all`), and split_devices=N splits each CPU device into N sub-devices: they
     render the frame together (causticl.rendering.multidevice)."""
@@ -217,8 +213,6 @@ def render(
     devices = [device] if hasattr(device, "cl_device") else select_devices(device, split_devices)
     kw = dict(caustics_layer=caustics_layer, walk_fp64=walk_fp64, progress=progress, verbose=verbose)
     if len(devices) > 1:
-        from causticl.rendering.multidevice import open_group
-
         group = open_group(scene, method, devices, open_session, log=log, **kw)
         return run_passes(group.sessions[0], spp=spp, time=time, seed=seed, reference=ref, progress=progress, checkpoint=checkpoint, resume=resume, group=group)
     sess = open_session(scene, method, devices[0], log=log, **kw)
@@ -264,6 +258,161 @@ def identity(sess: "Session", seed: int) -> dict:
     return {"scene": s.name, "method": sess.method, "seed": int(seed), "width": s.width, "height": s.height, "features": sess.features.names}
 
 
+class _PassLoop:
+    """One run of passes over a session (run_passes): the budgets, the film, the error curve,
+    the checkpoints and the state an interruption leaves behind."""
+
+    def __init__(self, sess: Session, film: Film, *, spp, time, seed, reference, checkpoint, group: DeviceGroup | None):
+        self.sess, self.film, self.group = sess, film, group
+        self.spp, self.time, self.seed, self.ref, self.checkpoint = spp, time, seed, reference, checkpoint
+        self.integ = sess.integrator
+        self.npix = sess.scene.width * sess.scene.height
+        # Under a time budget the passes are cut into smaller tiles, so that a slow method can stop
+        # within a tile of the budget instead of finishing a pass far past it.
+        self.tiles = self.integ.tiles(TIME_TILE_PIXELS if time is not None else None)
+        self.elapsed_before = 0.0
+        self.samples: list[dict] = []  # the error curve against the reference
+        self.next_sample_t = 0.0
+        self.per_spp = 0.0
+        self.in_pass = self.torn = self.interrupted = False
+        self.partial_tiles = 0
+        self.t0 = self.last_save = _time.perf_counter()
+        self.spp_start = film.spp
+
+    def resume(self, path) -> None:
+        film_state, integ_state, self.elapsed_before = ckpt.load(path, identity(self.sess, self.seed))
+        if self.spp is not None and int(film_state["spp"]) > self.spp:
+            raise InputError(f"--resume: {path} already holds {film_state['spp']} spp, more than the {self.spp} asked for")
+        self.film.load_state(film_state)
+        self.integ.load_state(integ_state)
+        self.spp_start = self.film.spp
+
+    def save_checkpoint(self, elapsed: float) -> None:
+        ckpt.save(self.checkpoint[0], self.film, self.integ.state(), identity(self.sess, self.seed), self.elapsed_before + elapsed)
+
+    def sample_error(self, elapsed: float) -> None:
+        if self.ref is not None and elapsed >= self.next_sample_t:
+            self.samples.append({"time_s": elapsed, "spp": self.film.spp, "rmse": rmse(self.film.image(), self.ref)})
+            self.next_sample_t = elapsed * PROGRESS_GROWTH
+
+    def past_budget(self) -> bool:
+        """Called between the tiles of a pass under a time budget: true once it is spent."""
+        if self.film.spp == 0:
+            return False  # the first pass always completes: every pixel gets a sample
+        el = _time.perf_counter() - self.t0
+        self.sample_error(el)
+        return el >= self.time
+
+    def next_spp(self, elapsed: float) -> int | None:
+        """Samples per pixel of the next pass, or None when the budget is spent."""
+        film, spp, time = self.film, self.spp, self.time
+        if (spp is not None and film.spp >= spp) or (time is not None and elapsed >= time):
+            return None
+        n = next_pass_spp(film.spp, self.npix)
+        if spp is not None:
+            n = min(n, spp - film.spp)
+        elif time is not None and film.spp > self.spp_start:
+            # Under a time budget only: do not start a pass that cannot end in time.
+            n = max(1, min(n, int((time - elapsed) / max(self.per_spp, 1e-9))))
+        return n
+
+    def run_pass(self, n: int) -> bool:
+        """One pass of n spp; false when the time budget ran out inside it."""
+        self.in_pass = True
+        if self.group is not None:
+            self.group.run_pass(self.film, self.film.spp, n, self.seed)
+            done_tiles = len(self.tiles)
+        else:
+            until = self.past_budget if self.time is not None else None
+            done_tiles = self.integ.run_pass(self.film, self.tiles, self.film.spp, n, self.seed, until=until)
+        self.in_pass = False
+        if done_tiles < len(self.tiles):
+            # The tiles done keep their samples (the film normalises per pixel); spp counts whole passes.
+            self.partial_tiles = done_tiles
+            return False
+        return True
+
+    def after_pass(self, n: int, tp: float, bar) -> None:
+        film = self.film
+        film.spp += n
+        dt = _time.perf_counter() - tp
+        elapsed = _time.perf_counter() - self.t0
+        self.per_spp = dt / n
+        if self.checkpoint is not None and _time.perf_counter() - self.last_save >= self.checkpoint[1]:
+            self.save_checkpoint(elapsed)
+            self.last_save = _time.perf_counter()
+        self.sample_error(elapsed)
+        if bar is not None:
+            bar.n = round(min(elapsed, self.time), 1) if self.time is not None else film.spp
+            bar.set_postfix_str(f"{film.spp} spp, {film.spp * self.npix / max(elapsed, 1e-9) / 1e6:.2f} Msamples/s")
+            bar.refresh()
+
+    def loop(self, bar) -> None:
+        """Passes until the budget is spent or a stop is requested (StopRequest)."""
+        stop = StopRequest()
+        try:
+            stop.__enter__()
+            while True:
+                elapsed = _time.perf_counter() - self.t0
+                if stop.requested:
+                    self.interrupted = True
+                    break
+                n = self.next_spp(elapsed)
+                if n is None:
+                    break
+                tp = _time.perf_counter()
+                if not self.run_pass(n):
+                    break
+                self.after_pass(n, tp, bar)
+        except KeyboardInterrupt:
+            # A second signal: the pass in flight may have reached part of the film only.
+            self.interrupted, self.torn = True, self.in_pass
+        finally:
+            stop.__exit__()
+
+    def stats(self, render_s: float) -> dict:
+        sess, film, group, scene = self.sess, self.film, self.group, self.sess.scene
+        stats = {
+            "scene": scene.name,
+            "method": sess.method,
+            "width": scene.width,
+            "height": scene.height,
+            "spp": film.spp,
+            "seed": self.seed,
+            "device": sess.device.stats_info(),
+            "time_s": render_s,
+            "build_s": sess.built.build_s + sess.prime_s,
+            "cache_hit": sess.built.cache_hit,
+            "features": sess.features.names,
+            "device_bytes": sum(x.device_bytes for x in group.sessions) if group is not None else sess.device_bytes,
+            "nonfinite_samples": film.nonfinite,
+            "samples_per_second": (film.spp - self.spp_start) * self.npix / render_s if render_s > 0 else 0.0,
+            "version": __version__,
+            "interrupted": self.interrupted,
+        }
+        if self.partial_tiles:
+            stats["partial_pass_tiles"] = self.partial_tiles  # tiles of the last, unfinished pass
+        if self.torn:
+            stats["torn_pass"] = True  # stopped inside a pass: the last pass reached part of the film
+        if group is not None:
+            integrators = [x.integrator for x in group.sessions]
+            stats.update(integrators[0].merged_method_stats(integrators))
+            stats.update(group.stats())
+        else:
+            stats.update(self.integ.method_stats())
+        return stats
+
+    def error_stats(self, image: np.ndarray, render_s: float) -> dict:
+        final = {"time_s": render_s, "spp": self.film.spp, "rmse": rmse(image, self.ref)}
+        samples = self.samples
+        # The curve ends at the final image: a sample taken right at the end is replaced by it.
+        if samples and samples[-1]["spp"] == self.film.spp and render_s - samples[-1]["time_s"] < 1e-3:
+            samples[-1] = final
+        else:
+            samples.append(final)
+        return {"error": {"rmse": final["rmse"], "relmse": relmse(image, self.ref)}, "progress": samples}
+
+
 def run_passes(
     sess: Session,
     *,
@@ -275,149 +424,27 @@ def run_passes(
     film: Film | None = None,
     checkpoint: tuple | None = None,
     resume=None,
-    group=None,
+    group: DeviceGroup | None = None,
 ) -> RenderResult:
     """Renders passes until the sample or time budget is spent (or Ctrl-C); the film is valid
-    after every pass. With a device group, its devices share every pass. checkpoint: (path, seconds) to save the film every so often (and on
-    Ctrl-C); resume: a checkpoint path to continue from."""
-    scene, integ, dev, built, features = sess.scene, sess.integrator, sess.device, sess.built, sess.features
-    ref = reference
-    method = sess.method
-    film = film or Film(scene.width, scene.height, features.has("CAUSTICS_LAYER"))
-    npix = scene.width * scene.height
-    # Under a time budget the passes are cut into smaller tiles, so that a slow method can stop
-    # within a tile of the budget instead of finishing a pass far past it.
-    tiles = integ.tiles(TIME_TILE_PIXELS if time is not None else None)
-    elapsed_before = 0.0
+    after every pass. With a device group, its devices share every pass. checkpoint: (path,
+    seconds) to save the film every so often (and on Ctrl-C); resume: a checkpoint path to
+    continue from."""
+    film = film or Film(sess.scene.width, sess.scene.height, sess.features.has("CAUSTICS_LAYER"))
+    run = _PassLoop(sess, film, spp=spp, time=time, seed=seed, reference=reference, checkpoint=checkpoint, group=group)
     if resume is not None:
-        from causticl.rendering import checkpoint as ckpt
-
-        film_state, integ_state, elapsed_before = ckpt.load(resume, identity(sess, seed))
-        if spp is not None and int(film_state["spp"]) > spp:
-            raise InputError(f"--resume: {resume} already holds {film_state['spp']} spp, more than the {spp} asked for")
-        film.load_state(film_state)
-        integ.load_state(integ_state)
-    last_save = _time.perf_counter()
-
-    def save_checkpoint(elapsed):
-        from causticl.rendering import checkpoint as ckpt
-
-        ckpt.save(checkpoint[0], film, integ.state(), identity(sess, seed), elapsed_before + elapsed)
-
+        run.resume(resume)
+    run.last_save = _time.perf_counter()
     bar = _progress_bar(progress, spp, time)
-    samples: list[dict] = []
-    interrupted = False
-    t0 = _time.perf_counter()
-    next_sample_t = 0.0
-    spp_start = film.spp
-    per_spp = 0.0
-    in_pass = torn = False
-    partial_tiles = 0
-    stop = StopRequest()
-
-    def past_budget() -> bool:
-        nonlocal next_sample_t
-        if film.spp == 0:
-            return False  # the first pass always completes: every pixel gets a sample
-        el = _time.perf_counter() - t0
-        if ref is not None and el >= next_sample_t:
-            samples.append({"time_s": el, "spp": film.spp, "rmse": rmse(film.image(), ref)})
-            next_sample_t = el * PROGRESS_GROWTH
-        return el >= time
-    try:
-        stop.__enter__()
-        while True:
-            elapsed = _time.perf_counter() - t0
-            if stop.requested:
-                interrupted = True
-                break
-            if spp is not None and film.spp >= spp:
-                break
-            if time is not None and elapsed >= time:
-                break
-            n = next_pass_spp(film.spp, npix)
-            if spp is not None:
-                n = min(n, spp - film.spp)
-            elif time is not None and film.spp > spp_start:
-                # Under a time budget only: do not start a pass that cannot end in time.
-                n = max(1, min(n, int((time - elapsed) / max(per_spp, 1e-9))))
-            tp = _time.perf_counter()
-            in_pass = True
-            if group is not None:
-                group.run_pass(film, film.spp, n, seed)
-                done_tiles = len(tiles)
-            else:
-                done_tiles = integ.run_pass(film, tiles, film.spp, n, seed, until=past_budget if time is not None else None)
-            in_pass = False
-            if done_tiles < len(tiles):
-                # The budget ran out inside the pass: the tiles done keep their samples (the film
-                # normalises per pixel); spp counts whole passes.
-                partial_tiles = done_tiles
-                break
-            film.spp += n
-            dt = _time.perf_counter() - tp
-            elapsed = _time.perf_counter() - t0
-            per_spp = dt / n
-            if checkpoint is not None and _time.perf_counter() - last_save >= checkpoint[1]:
-                save_checkpoint(elapsed)
-                last_save = _time.perf_counter()
-            if ref is not None and elapsed >= next_sample_t:
-                samples.append({"time_s": elapsed, "spp": film.spp, "rmse": rmse(film.image(), ref)})
-                next_sample_t = elapsed * PROGRESS_GROWTH
-            if bar is not None:
-                if time is not None:
-                    bar.n = round(min(elapsed, time), 1)
-                else:
-                    bar.n = film.spp
-                bar.set_postfix_str(f"{film.spp} spp, {film.spp * npix / max(elapsed, 1e-9) / 1e6:.2f} Msamples/s")
-                bar.refresh()
-    except KeyboardInterrupt:
-        # A second signal: the pass in flight may have reached part of the film only.
-        interrupted, torn = True, in_pass
-    finally:
-        stop.__exit__()
-    render_s = _time.perf_counter() - t0
-    if checkpoint is not None and interrupted and not torn:
-        save_checkpoint(render_s)
+    run.t0 = _time.perf_counter()
+    run.loop(bar)
+    render_s = _time.perf_counter() - run.t0
+    if checkpoint is not None and run.interrupted and not run.torn:
+        run.save_checkpoint(render_s)
     if bar is not None:
         bar.close()
     image = film.image()
-    stats = {
-        "scene": scene.name,
-        "method": method,
-        "width": scene.width,
-        "height": scene.height,
-        "spp": film.spp,
-        "seed": seed,
-        "device": dev.stats_info(),
-        "time_s": render_s,
-        "build_s": built.build_s + sess.prime_s,
-        "cache_hit": built.cache_hit,
-        "features": features.names,
-        "device_bytes": sum(x.device_bytes for x in group.sessions) if group is not None else sess.device_bytes,
-        "nonfinite_samples": film.nonfinite,
-        "samples_per_second": (film.spp - spp_start) * npix / render_s if render_s > 0 else 0.0,
-        "version": __version__,
-        "interrupted": interrupted,
-    }
-    if partial_tiles:
-        stats["partial_pass_tiles"] = partial_tiles  # tiles of the last, unfinished pass
-    if torn:
-        stats["torn_pass"] = True  # stopped inside a pass: the last pass reached part of the film
-    if group is not None:
-        from causticl.integrators.sms import merged_method_stats
-
-        stats.update(merged_method_stats([x.integrator for x in group.sessions]))
-        stats.update(group.stats())
-    else:
-        stats.update(integ.method_stats())
-    if ref is not None:
-        final = {"time_s": render_s, "spp": film.spp, "rmse": rmse(image, ref)}
-        # The curve ends at the final image: a sample taken right at the end is replaced by it.
-        if samples and samples[-1]["spp"] == film.spp and render_s - samples[-1]["time_s"] < 1e-3:
-            samples[-1] = final
-        else:
-            samples.append(final)
-        stats["error"] = {"rmse": final["rmse"], "relmse": relmse(image, ref)}
-        stats["progress"] = samples
-    return RenderResult(image, stats, film.caustic_image(), interrupted, film)
+    stats = run.stats(render_s)
+    if reference is not None:
+        stats.update(run.error_stats(image, render_s))
+    return RenderResult(image, stats, film.caustic_image(), run.interrupted, film)

@@ -63,6 +63,6 @@ def rmse(image: np.ndarray, reference: np.ndarray) -> float:
 
 
 def relmse(image: np.ndarray, reference: np.ndarray) -> float:
-    """Design 6: mean((x - ref)^2 / (ref^2 + 1e-2))."""
+    """Relative MSE, mean((x - ref)^2 / (ref^2 + 1e-2)): the offset keeps dark pixels from dominating."""
     ref = reference.astype(np.float64)
     return float(np.mean((image.astype(np.float64) - ref) ** 2 / (ref**2 + 1e-2)))

@@ -3,9 +3,9 @@
 Every device gets its own session (context, queue, program built for it, buffers). The frame is
 cut into Morton-ordered square tiles whose side is a multiple of the reuse range, so a range
 never straddles two devices. For pt and SMS a shared queue hands the tiles of a pass to whichever
-device is free, so faster devices simply take more; for reuse each device keeps a fixed run of
-the Morton order (sized by its share of the compute units, later by its measured throughput)
-because a tile's path records live on the device that recorded them. Since random numbers are
+device is free, so faster devices simply take more; for an integrator that says it
+needs_static_tiles (reuse: a tile's path records live on the device that recorded them) each
+device keeps a fixed run of the Morton order, sized by its share of the compute units. Since random numbers are
 per pixel and sample, and every pixel's pass partition is the same, the split does not change
 the image: identical devices give the single-device render bit for bit.
 """
@@ -41,7 +41,7 @@ class DeviceGroup:
         self.log = log or (lambda m: print(m, file=sys.stderr))
         scene = sessions[0].scene
         self.tiles = morton_tiles(scene.width, scene.height, tile_size(scene))
-        self.static = sessions[0].method == "reuse"
+        self.static = sessions[0].integrator.needs_static_tiles
         cu = [max(1, s.device.cl_device.max_compute_units) for s in sessions]
         self.weights = [c / sum(cu) for c in cu]
         self.owned = self._assign(self.weights) if self.static else None
@@ -73,7 +73,7 @@ class DeviceGroup:
             # The tiles' records were on the lost device: every survivor records its new share.
             self.owned = self._assign(self.weights)
             for s in self.sessions:
-                s.integrator.frame_ready = False
+                s.integrator.discard_frame_state()
 
     def run_pass(self, film, sample_offset: int, spp: int, seed: int) -> None:
         work = _queue.Queue()
@@ -138,6 +138,7 @@ def open_group(scene, method, devices, open_session, log=None, **kw) -> DeviceGr
             (log or (lambda m: print(m, file=sys.stderr)))(f"causticl: warning: device {dev.name} cannot render ({exc}); continuing on the others")
     group = DeviceGroup(sessions, failures, log)
     if group.static:
+        # Priming left no records; each device records its own share at the first pass.
         for s in sessions:
-            s.integrator.frame_ready = False
+            s.integrator.discard_frame_state()
     return group
