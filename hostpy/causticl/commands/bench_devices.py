@@ -35,8 +35,22 @@ import time as _time
 from dataclasses import asdict, dataclass
 
 import numpy as np
+import pyopencl as cl
 
+from causticl.commands.common import EXIT_DEVICE, EXIT_OK, parse_sets, write_json
+from causticl.commands.compare import warm_up
+from causticl.commands.report import REFERENCE_SEED, reference_method, time_to_rmse
 from causticl.errors import CausticlError, InputError
+from causticl.integrators.registry import integrator_class
+from causticl.opencl import program
+from causticl.opencl.context import context_and_queue
+from causticl.opencl.device import list_devices, select_devices
+from causticl.rendering.engine import open_session, render, run_passes
+from causticl.rendering.film import rmse
+from causticl.scene import load_scene
+from causticl.upload import bvh, scenegpu
+from causticl.upload.features import derive_features
+from causticl.version import __version__
 
 DEFAULT_SCENE = "gold-ring"  # PT converges there (a quick exact reference) and it has a caster
 DEFAULT_METHOD = "reuse"
@@ -88,15 +102,6 @@ def register(subparsers) -> None:
 
 def _probe_main(spec: dict) -> dict:
     """Runs in the probe subprocess (see probe_build)."""
-    from causticl.commands.compare import warm_up
-    from causticl.opencl import program
-    from causticl.opencl.context import context_and_queue
-    from causticl.opencl.device import select_devices
-    from causticl.rendering.engine import integrator_class
-    from causticl.scene import load_scene
-    from causticl.upload import bvh, scenegpu
-    from causticl.upload.features import derive_features
-
     scene = load_scene(spec["scene"], **spec["load"])
     dev = select_devices(spec["device"])[0]
     features = derive_features(scene, spec["method"], walk_fp64=spec["fp64"])
@@ -146,10 +151,6 @@ def ray_workload(bounds: np.ndarray, n: int, seed: int = RAY_SEED) -> tuple[np.n
 
 def measure_rays(ctx, queue, device, geometry, n: int, reps: int, local_sizes: tuple[int, ...]) -> list[dict]:
     """Closest-hit rays/s through `geometry` at each work-group size the kernel allows."""
-    import pyopencl as cl
-
-    from causticl.opencl import program
-
     built = program.build(ctx, device, ["passes/trace_rays.cl"], geometry.defines())
     kernel = built.kernel("trace_rays")
     limit = int(kernel.get_work_group_info(cl.kernel_work_group_info.WORK_GROUP_SIZE, device.cl_device))
@@ -203,9 +204,6 @@ def _variants(device) -> list[bool]:
 
 
 def _render_row(scene, method: str, dev, fp64: bool, settings: Settings, ref: np.ndarray):
-    from causticl.commands.compare import warm_up
-    from causticl.rendering.engine import open_session, run_passes
-
     first_launch = warm_up(scene, method, dev)
     sess = open_session(scene, method, dev, walk_fp64=fp64)
     r = run_passes(sess, spp=settings.spp, seed=BENCH_SEED, reference=ref)
@@ -235,16 +233,6 @@ def _render_row(scene, method: str, dev, fp64: bool, settings: Settings, ref: np
 
 def bench_devices(scene_arg: str, settings: Settings, *, method: str = DEFAULT_METHOD, device_spec: str | None = None, overrides: dict | None = None, log=None) -> dict:
     """Runs the bench (module docstring) and returns what --json writes."""
-    import pyopencl as cl
-
-    from causticl.version import __version__
-    from causticl.commands.report import REFERENCE_SEED, reference_method, time_to_rmse
-    from causticl.opencl import program
-    from causticl.opencl.device import list_devices, select_devices
-    from causticl.rendering.engine import render
-    from causticl.rendering.film import rmse
-    from causticl.scene import load_scene
-
     log = log or (lambda msg: None)
     overrides = dict(overrides or {})
     load_kw = {k: v for k, v in (("width", settings.width), ("height", settings.height)) if v}
@@ -360,9 +348,6 @@ def format_table(res: dict) -> list[str]:
 
 
 def cmd_bench_devices(args) -> int:
-    from causticl.commands.cli import parse_sets
-    from causticl.commands.report import write_json
-
     settings = QUICK if args.quick else FULL
     log = lambda msg: print(f"bench: {msg}", file=sys.stderr)  # noqa: E731
     res = bench_devices(args.scene, settings, method=args.method, device_spec=args.device, overrides=parse_sets(args.set), log=log)
@@ -371,7 +356,7 @@ def cmd_bench_devices(args) -> int:
     if args.json:
         write_json(args.json, res)
     failed = [r for r in res["results"] if "error" in r]
-    return 3 if failed and len(failed) == len(res["results"]) else 0
+    return EXIT_DEVICE if failed and len(failed) == len(res["results"]) else EXIT_OK
 
 
 if __name__ == "__main__":  # the build probe (probe_build runs this in a subprocess)

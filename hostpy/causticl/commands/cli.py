@@ -1,62 +1,43 @@
-"""The `causticl` command line (design 5.1). Exit status: 0 done, 2 bad usage or input,
-3 device or kernel-build failure, 130 interrupted (the partial image and stats still written)."""
+"""The `causticl` command line. Exit status (commands.common): 0 done, 2 bad usage or input,
+3 device or kernel-build failure, 130 interrupted (the partial image and stats still written).
+
+Subcommands of their own modules (sequence, compare, bench) each have register(subparsers),
+whose parsers set `func` to a function(args) -> exit status.
+"""
 
 from __future__ import annotations
 
 import argparse
-import importlib
 import json
 import math
 import signal
 import sys
 from pathlib import Path
 
-from causticl.errors import CausticlError, DeviceError, InputError
+from causticl.commands import bench_devices, compare, sequence, warm
+from causticl.commands.common import (
+    EXIT_DEVICE,
+    EXIT_INTERRUPTED,
+    EXIT_OK,
+    add_allow_outside_paths,
+    load_scene_from_args,
+    write_json,
+)
+from causticl.errors import CausticlError, InputError
+from causticl.imageio import write_image
+from causticl.opencl import cache
+from causticl.opencl.device import list_devices
+from causticl.rendering import engine
+from causticl.rendering.checkpoint import checkpoint_path
+from causticl.scene import scenes
+from causticl.scene.checks import METHODS
+from causticl.scene.infer import describe_inference
 
-EXIT_INTERRUPTED = 130
-# Modules that add subcommands of their own: each has register(subparsers), whose parsers set
-# `func` to a function(args) -> exit status.
-COMMAND_MODULES: list[str] = ["causticl.rendering.sequence", "causticl.commands.compare", "causticl.commands.bench_devices"]
-
-
-def parse_sets(items: list[str] | None) -> dict[str, str]:
-    out = {}
-    for it in items or []:
-        key, sep, value = it.partition("=")
-        if not sep or not key.strip():
-            raise InputError(f"--set {it}: expected KEY=VALUE")
-        out[key.strip()] = value.strip()
-    return out
-
-
-def _write_json(path: str, obj) -> None:
-    import os
-    import tempfile
-
-    p = Path(path)
-    p.parent.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=p.parent if str(p.parent) else ".", prefix=f".{p.name}-")
-    with os.fdopen(fd, "w") as f:
-        json.dump(obj, f, indent=2, default=_json_default)
-        f.write("\n")
-    os.replace(tmp, p)
-
-
-def _json_default(o):
-    import numpy as np
-
-    if isinstance(o, (np.integer,)):
-        return int(o)
-    if isinstance(o, (np.floating,)):
-        return float(o)
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    return str(o)
+# Modules that add subcommands of their own (module docstring).
+COMMAND_MODULES = (sequence, compare, bench_devices)
 
 
 def cmd_devices(args) -> int:
-    from causticl.opencl.device import list_devices
-
     devs = [d.info() for d in list_devices()]
     if args.json:
         print(json.dumps({"devices": devs}, indent=2))
@@ -69,57 +50,29 @@ def cmd_devices(args) -> int:
                 f"max alloc {d['max_alloc_bytes'] / 2**30:.1f} GiB, local {d['local_mem_bytes'] // 1024} KiB, "
                 f"fp64 {'yes' if d['fp64'] else 'no'}, driver {d['driver']}, {d['version']}"
             )
-    return 0
+    return EXIT_OK
 
 
 def cmd_scenes(args) -> int:
-    from causticl.scene import scenes
-
     for name in scenes():
         print(name)
-    return 0
-
-
-def _load(args):
-    from causticl.scene import load_scene
-
-    kw = {}
-    if getattr(args, "width", None):
-        kw["width"] = args.width
-    if getattr(args, "height", None):
-        kw["height"] = args.height
-    return load_scene(args.scene, allow_outside_paths=getattr(args, "allow_outside_paths", False), **kw, **parse_sets(getattr(args, "set", None)))
-
-
-def add_allow_outside_paths(parser) -> None:
-    parser.add_argument(
-        "--allow-outside-paths",
-        action="store_true",
-        help="let the scene refer to files outside its folder (absolute paths, or .. leading out of it)",
-    )
+    return EXIT_OK
 
 
 def cmd_render(args) -> int:
-    from causticl.imageio import write_image
-    from causticl.rendering import engine as _render
-
-    scene = _load(args)
+    scene = load_scene_from_args(args)
     if args.verbose:
-        from causticl.scene.infer import describe_inference
-
         for line in describe_inference(scene):
             print(line, file=sys.stderr)
     for w in scene.warnings:
         print(f"causticl: warning: {w}", file=sys.stderr)
     out = args.output or f"{scene.name}.exr"
-    from causticl.rendering.checkpoint import checkpoint_path
-
     ckpt = checkpoint_path(out)
     if args.checkpoint is not None and not (args.checkpoint >= 0 and math.isfinite(args.checkpoint)):
         raise InputError(f"--checkpoint {args.checkpoint}: expected a number of seconds, 0 or more (0: after every pass)")
     if args.resume and not ckpt.exists():
         raise InputError(f"--resume: no checkpoint {ckpt} (render with --checkpoint SECONDS first)")
-    result = _render.render(
+    result = engine.render(
         scene,
         method=args.method,
         spp=args.spp,
@@ -143,7 +96,7 @@ def cmd_render(args) -> int:
         stem = Path(out)
         write_image(stem.with_name(stem.stem + "_caustics" + stem.suffix), result.caustic, exposure=args.exposure)
     if args.stats:
-        _write_json(args.stats, result.stats)
+        write_json(args.stats, result.stats)
     if (args.checkpoint is not None or args.resume) and not result.interrupted and ckpt.exists():
         ckpt.unlink()  # the finished image supersedes it
     if not args.quiet:
@@ -152,12 +105,10 @@ def cmd_render(args) -> int:
         if "error" in s:
             msg += f", RMSE {s['error']['rmse']:.5g}"
         print(msg, file=sys.stderr)
-    return EXIT_INTERRUPTED if result.interrupted else 0
+    return EXIT_INTERRUPTED if result.interrupted else EXIT_OK
 
 
 def cmd_cache(args) -> int:
-    from causticl.opencl import cache
-
     if args.action == "info":
         info = cache.info()
         print(f"path:      {info['path']}")
@@ -169,16 +120,14 @@ def cmd_cache(args) -> int:
     else:
         freed = cache.clear()
         print(f"cleared {freed / 2**20:.1f} MiB")
-    return 0
+    return EXIT_OK
 
 
 def cmd_warm(args) -> int:
-    from causticl.commands import warm
-
     for name in args.scenes:
         for line in warm.warm(name, methods=args.methods.split(","), device=args.device):
             print(line)
-    return 0
+    return EXIT_OK
 
 
 def build_parser() -> argparse.ArgumentParser:
@@ -195,7 +144,7 @@ def build_parser() -> argparse.ArgumentParser:
     r = sub.add_parser("render", help="render a still image")
     r.add_argument("scene", help="built-in scene name or a .toml / Mitsuba .xml file")
     r.add_argument("-o", "--output", help="output image (.exr linear float, .png preview)")
-    r.add_argument("--method", choices=["pt", "sms", "sms-unbiased", "mnee", "reuse"])
+    r.add_argument("--method", choices=METHODS)
     budget = r.add_mutually_exclusive_group()
     budget.add_argument("--spp", type=int, help="samples per pixel")
     budget.add_argument("--time", type=float, help="render time budget in seconds")
@@ -227,7 +176,7 @@ def build_parser() -> argparse.ArgumentParser:
     w.add_argument("--device")
     w.set_defaults(func=cmd_warm)
     for module in COMMAND_MODULES:
-        importlib.import_module(module).register(sub)
+        module.register(sub)
     return p
 
 
@@ -247,7 +196,7 @@ def main(argv: list[str] | None = None) -> int:
     args = parser.parse_args(argv)
     _interrupt_on_sigterm()
     try:
-        return int(args.func(args) or 0)
+        return int(args.func(args) or EXIT_OK)
     except CausticlError as exc:
         print(f"causticl: error: {exc}", file=sys.stderr)
         return exc.exit_code
@@ -256,7 +205,7 @@ def main(argv: list[str] | None = None) -> int:
         return EXIT_INTERRUPTED
     except MemoryError:
         print("causticl: error: out of host memory", file=sys.stderr)
-        return DeviceError.exit_code
+        return EXIT_DEVICE
     except Exception as exc:
         # A driver failure the layers below did not translate (an allocation or a launch that
         # fails mid-render): a device failure, exit 3, one line, not a traceback.
@@ -264,7 +213,7 @@ def main(argv: list[str] | None = None) -> int:
             raise
         detail = " ".join(str(exc).split())
         print(f"causticl: error: OpenCL: {type(exc).__name__}: {detail}", file=sys.stderr)
-        return DeviceError.exit_code
+        return EXIT_DEVICE
 
 
 if __name__ == "__main__":

@@ -1,4 +1,4 @@
-"""`causticl compare`: methods at equal render time against a reference (design 6).
+"""`causticl compare`: methods at equal render time against a reference.
 
     causticl compare SCENE --reference REF.exr --time SECONDS --methods pt,sms,reuse --out DIR
 
@@ -8,8 +8,8 @@ time. DIR gets results.json, error_vs_time.png, grid.png and one EXR per method.
 
 The grid's zoomed inset is a square window of INSET_FRACTION of the image's smaller side, placed
 where the methods differ most from the reference within its caustics: the window with the
-largest sum of the per-pixel relative squared error (design 6's relMSE terms, averaged over the
-methods, each pixel clipped at the ERROR_CLIP_QUANTILE quantile so that a lone firefly cannot pick
+largest sum of the per-pixel relative squared error (the terms of relMSE, mean((x - ref)^2 /
+(ref^2 + RELMSE_EPS)), averaged over the methods, each pixel clipped at the ERROR_CLIP_QUANTILE quantile so that a lone firefly cannot pick
 the window) weighted by the fraction of the reference pixel's light that its caustics layer holds.
 A reference without a caustics layer (bench/make_references.py writes one) weighs every pixel
 alike; where the methods do not differ from it at all, the window is the caustics layer's
@@ -28,14 +28,21 @@ from pathlib import Path
 
 import numpy as np
 
+from causticl.commands.common import EXIT_INTERRUPTED, EXIT_OK, load_scene_from_args, write_json
+from causticl.commands.report import read_reference_meta
 from causticl.errors import InputError
+from causticl.imageio import read_image, tonemap, write_image
+from causticl.opencl.device import select_devices
+from causticl.rendering.engine import load_reference, open_session, run_passes
+from causticl.scene.checks import METHODS
+from causticl.version import __version__
 
 DEFAULT_METHODS = "pt,sms,reuse"
 INSET_FRACTION = 0.25
 MIN_INSET = 8  # pixels: smaller insets show nothing
 ERROR_CLIP_QUANTILE = 0.999
 TRIM_FRACTION = 0.001  # the pixels rmse_trimmed leaves out (by squared error)
-RELMSE_EPS = 1e-2  # design 6's relMSE denominator offset
+RELMSE_EPS = 1e-2  # relMSE's denominator offset (rendering.film.relmse): dark pixels do not dominate
 LUMINANCE = np.array([0.2126, 0.7152, 0.0722])  # Rec. 709
 # The warm-up render's film side: enough pixels for one work-group, few enough to cost nothing.
 WARMUP_SIDE = 8
@@ -62,8 +69,6 @@ def register(subparsers) -> None:
 
 
 def parse_methods(text: str) -> list[str]:
-    from causticl.scene.checks import METHODS
-
     out: list[str] = []
     for m in (t.strip() for t in text.split(",")):
         if not m:
@@ -80,10 +85,6 @@ def parse_methods(text: str) -> list[str]:
 def read_reference(path, width: int, height: int) -> tuple[np.ndarray, np.ndarray | None, dict | None]:
     """(image, caustics layer or None, description or None); exit 2 on a missing file or a
     size that is not the render's."""
-    from causticl.commands.report import read_reference_meta
-    from causticl.imageio import read_image
-    from causticl.rendering.engine import load_reference
-
     p = Path(path)
     if not p.is_file():
         raise InputError(f"--reference: {p}: no such file")
@@ -100,8 +101,6 @@ def warm_up(scene, method: str, device) -> float:
     returns how long that took. Drivers generate a kernel's native code at its first launch
     (PoCL: about a second per kernel): that is build time, and without this it would land in the
     first timed pass of the method."""
-    from causticl.rendering.engine import open_session, run_passes
-
     small = copy.deepcopy(scene)
     small.camera.width = small.camera.height = WARMUP_SIDE
     small.camera.crop_size = None
@@ -114,9 +113,6 @@ def compare(scene, reference: np.ndarray, time_budget: float, methods: list[str]
     """Renders each method for `time_budget` seconds on one device. Returns (per-method results
     as written to results.json, method -> image); stops early, with what was done, on Ctrl-C
     (results then carry interrupted=True)."""
-    from causticl.opencl.device import select_devices
-    from causticl.rendering.engine import open_session, run_passes
-
     log = log or (lambda msg: None)
     dev = select_devices(device)[0] if not hasattr(device, "cl_device") else device
     results: dict[str, dict] = {}
@@ -240,8 +236,6 @@ def plot_grid(path, reference: np.ndarray, images: dict, results: dict, inset: d
     """Reference and methods side by side (top), their insets below, spp and RMSE under each."""
     from matplotlib.patches import Rectangle
 
-    from causticl.imageio import tonemap
-
     plt = _pyplot()
     h, w = reference.shape[:2]
     cols = [("reference", reference, reference_label)] + [
@@ -284,19 +278,12 @@ def _reference_label(meta: dict | None) -> str:
 
 
 def cmd_compare(args) -> int:
-    from causticl.version import __version__
-    from causticl.commands.cli import EXIT_INTERRUPTED, parse_sets
-    from causticl.commands.report import write_json
-    from causticl.imageio import write_image
-    from causticl.scene import load_scene
-
     methods = parse_methods(args.methods)
     if not (args.time > 0 and np.isfinite(args.time)):
         raise InputError(f"--time: {args.time} is not a positive number of seconds")
     if not Path(args.reference).is_file():
         raise InputError(f"--reference: {args.reference}: no such file")
-    kw = {k: v for k, v in (("width", args.width), ("height", args.height)) if v}
-    scene = load_scene(args.scene, **kw, **parse_sets(args.set))
+    scene = load_scene_from_args(args)
     for warning in scene.warnings:
         print(f"causticl: warning: {warning}", file=sys.stderr)
     ref, caustic, meta = read_reference(args.reference, scene.width, scene.height)
@@ -344,4 +331,4 @@ def cmd_compare(args) -> int:
             )
         print(f"wrote {out}/results.json, error_vs_time.png, grid.png", file=sys.stderr)
     interrupted = any(r["interrupted"] for r in results.values()) or len(results) < len(methods)
-    return EXIT_INTERRUPTED if interrupted else 0
+    return EXIT_INTERRUPTED if interrupted else EXIT_OK

@@ -1,5 +1,4 @@
-"""What error measurements share (design 6): how a reference is made and described, the
-statistic that says two renderers agree within their own noise, and reading error-vs-time curves.
+"""What error measurements share: how a reference is made and described, the statistic that says two renderers agree within their own noise, and reading error-vs-time curves.
 
 Used by `causticl compare`, `causticl bench devices` and bench/make_references.py.
 """
@@ -8,18 +7,22 @@ from __future__ import annotations
 
 import json
 import math
-import os
 import re
-import tempfile
 from pathlib import Path
 
 import numpy as np
+
+from causticl.commands.common import write_json  # noqa: F401  (bench/make_references.py writes with it)
+from causticl.errors import InputError
+from causticl.imageio import read_metadata
+from causticl.scene import load_scene
+from causticl.upload.features import derive_features
 
 # References are rendered from their own random streams: a method rendered with the default seed
 # 0 against a reference of seed 0 would share its first samples with it and look too good.
 REFERENCE_SEED = 0x5EED
 
-# Design 6: bench resolutions on a 2-core machine (the paper's aspect ratios at a quarter of its
+# Bench resolutions on a 2-core machine (the paper's aspect ratios at a quarter of its
 # size). The small test scenes keep the size their files give.
 BENCH_RESOLUTION = {
     "plane": (480, 270),
@@ -52,7 +55,6 @@ REFERENCE_METHODS = {
 # Image means must agree within this many standard errors (a 1-in-15,000 false alarm).
 MEAN_AGREE_SE = 4.0
 
-JSON_MODE = 0o644
 # Floor for the logarithms of times and errors (an exact image has RMSE 0).
 _LOG_TINY = 1e-30
 
@@ -65,11 +67,7 @@ def reference_method(scene) -> tuple[str, str]:
     if name in REFERENCE_METHODS:
         return REFERENCE_METHODS[name]
     if isinstance(scene, str):
-        from causticl.scene import load_scene
-
         scene = load_scene(scene)
-    from causticl.upload.features import derive_features
-
     if derive_features(scene, "sms-unbiased").has("SMS"):
         return "sms-unbiased", "specular casters: unbiased SMS (converges where PT does, and with small lights)"
     return "pt", "no specular caster: path tracing is the exact method"
@@ -83,20 +81,6 @@ def reference_meta_path(exr_path) -> Path:
     return Path(exr_path).with_suffix(".json")
 
 
-def write_json(path, obj) -> Path:
-    """Writes `obj` as indented JSON, atomically (temp file, then rename); numpy values allowed."""
-    path = Path(path)
-    folder = path.parent if str(path.parent) else Path(".")
-    folder.mkdir(parents=True, exist_ok=True)
-    fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{path.name}-")
-    with os.fdopen(fd, "w") as f:
-        json.dump(obj, f, indent=2, default=_json_default)
-        f.write("\n")
-    os.chmod(tmp, JSON_MODE)  # mkstemp makes the file private; results are for sharing
-    os.replace(tmp, path)
-    return path
-
-
 def write_reference_meta(exr_path, meta: dict) -> Path:
     """Writes the description of how a reference was made beside it."""
     return write_json(reference_meta_path(exr_path), meta)
@@ -105,9 +89,6 @@ def write_reference_meta(exr_path, meta: dict) -> Path:
 def read_reference_meta(exr_path) -> dict | None:
     """The reference's JSON description, else what `causticl render` stored in the EXR's
     header (method, spp, seed, ...), else None."""
-    from causticl.errors import InputError
-    from causticl.imageio import read_metadata
-
     path = reference_meta_path(exr_path)
     if path.is_file():
         return json.loads(path.read_text())
@@ -118,16 +99,6 @@ def read_reference_meta(exr_path) -> dict | None:
     except InputError:  # not an image OpenImageIO reads: no description
         return None
     return meta or None
-
-
-def _json_default(o):
-    if isinstance(o, np.integer):
-        return int(o)
-    if isinstance(o, np.floating):
-        return float(o)
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    return str(o)
 
 
 def combine_runs(images: list[np.ndarray], spps: list[int]) -> tuple[np.ndarray, float]:

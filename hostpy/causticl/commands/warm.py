@@ -20,9 +20,11 @@ from __future__ import annotations
 import time
 from collections.abc import Iterator
 
+from causticl.errors import InputError
 from causticl.opencl.context import context_and_queue
 from causticl.opencl.device import select_devices
 from causticl.rendering import engine
+from causticl.scene import load_scene
 from causticl.scene.checks import METHODS
 
 # Side of the image of the priming render: one work-group of pixels (program.LOCAL_SIZE = 64).
@@ -50,13 +52,9 @@ def warm(
     caustics_layer / walk_fp64 / overrides select the same variant as the render options
     --caustics / --fp64 / --set would.
     """
-    from causticl.scene import load_scene
-
     methods = [methods] if isinstance(methods, str) else list(methods)
     for m in methods:
         if m not in METHODS:
-            from causticl.errors import InputError
-
             raise InputError(f"--methods: unknown method '{m}' (choose from {', '.join(METHODS)})")
     scene = load_scene(name_or_path, width=WARM_SIDE, height=WARM_SIDE, **(overrides or {}))
     variant = {"caustics_layer": caustics_layer, "walk_fp64": walk_fp64}

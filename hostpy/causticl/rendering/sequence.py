@@ -1,18 +1,16 @@
 """Sequences: per-frame scenes from animation keys, rendered one after another on one session, with
-temporal reuse carrying the reuse method's path records from each frame into the next.
-
-    causticl sequence SCENE --frames N -o out_%04d.exr [--stats frames.jsonl] [--temporal | --no-temporal]
-"""
+temporal reuse carrying the reuse method's path records from each frame into the next
+(`causticl sequence`, causticl.commands.sequence, is the command line of it)."""
 
 from __future__ import annotations
 
 import copy
-import json
 import sys
 
 import numpy as np
 
 from causticl.errors import InputError
+from causticl.rendering import engine
 from causticl.scene.model import Scene
 
 
@@ -99,8 +97,6 @@ def render_sequence(
     """Renders frames start..start+frames-1; on_frame(frame, result) is called after each.
     Returns the per-frame stats (the design's keys plus `frame`); keep_stats=False returns an
     empty list instead, for sequences too long to hold every frame's stats (on_frame sees them)."""
-    from causticl.rendering import engine
-
     if frames < 1:
         raise InputError(f"--frames: {frames} must be at least 1")
     method = method or scene.render.method
@@ -142,75 +138,3 @@ def render_sequence(
     if bar is not None:
         bar.close()
     return stats_all
-
-
-def cmd_sequence(args) -> int:
-    from causticl.commands.cli import EXIT_INTERRUPTED, _load
-    from causticl.imageio import write_image
-
-    if "%" not in args.output:
-        raise InputError(f"-o {args.output}: a sequence needs a pattern with a frame number, e.g. out_%04d.exr")
-    try:
-        args.output % 0
-    except (TypeError, ValueError) as e:
-        raise InputError(f"-o {args.output}: not a pattern with one frame number such as %04d ({e})") from None
-    scene = _load(args)
-    for w in scene.warnings:
-        print(f"causticl: warning: {w}", file=sys.stderr)
-    stats_file = open(args.stats, "w") if args.stats else None
-    interrupted = [False]
-
-    def on_frame(f, result):
-        s = result.stats
-        meta = {k: s[k] for k in ("method", "spp", "time_s", "seed", "version", "scene", "frame")}
-        write_image(args.output % f, result.image, metadata=meta)
-        if stats_file is not None:
-            stats_file.write(json.dumps(s, default=float) + "\n")
-            stats_file.flush()
-        interrupted[0] = result.interrupted
-
-    try:
-        render_sequence(
-            scene,
-            args.frames,
-            method=args.method,
-            temporal=args.temporal,
-            spp=args.spp,
-            time=args.time,
-            device=args.device,
-            seed=args.seed,
-            progress=not args.quiet,
-            on_frame=on_frame,
-            start=args.start,
-            keep_stats=False,  # each frame's stats are written as they come
-        )
-    finally:
-        if stats_file is not None:
-            stats_file.close()
-    return EXIT_INTERRUPTED if interrupted[0] else 0
-
-
-def register(sub) -> None:
-    p = sub.add_parser("sequence", help="render an animated sequence (temporal reuse with method reuse)")
-    p.add_argument("scene")
-    p.add_argument("--frames", type=int, required=True)
-    p.add_argument("--start", type=int, default=0, help="first frame number")
-    p.add_argument("-o", "--output", required=True, help="output pattern, e.g. out_%%04d.exr")
-    p.add_argument("--method", choices=["pt", "sms", "sms-unbiased", "mnee", "reuse"])
-    g = p.add_mutually_exclusive_group()
-    g.add_argument("--temporal", dest="temporal", action="store_true", default=None, help="merge each frame's path records into the next (reuse)")
-    g.add_argument("--no-temporal", dest="temporal", action="store_false")
-    b = p.add_mutually_exclusive_group()
-    b.add_argument("--spp", type=int, help="samples per pixel per frame")
-    b.add_argument("--time", type=float, help="seconds per frame")
-    p.add_argument("--width", type=int)
-    p.add_argument("--height", type=int)
-    p.add_argument("--device")
-    p.add_argument("--seed", type=int)
-    p.add_argument("--stats", help="write one stats JSON object per frame (JSON lines)")
-    p.add_argument("--set", action="append", metavar="KEY=VALUE")
-    p.add_argument("--quiet", action="store_true")
-    from causticl.commands.cli import add_allow_outside_paths
-
-    add_allow_outside_paths(p)
-    p.set_defaults(func=cmd_sequence)

@@ -1,0 +1,78 @@
+"""What the subcommands share: exit statuses, --set parsing, loading the scene a command names,
+the --allow-outside-paths option, and writing JSON results."""
+
+from __future__ import annotations
+
+import json
+import os
+import tempfile
+from pathlib import Path
+
+import numpy as np
+
+from causticl.errors import DeviceError, InputError
+from causticl.scene import load_scene
+
+# Exit statuses of the `causticl` command.
+EXIT_OK = 0
+EXIT_INPUT = InputError.exit_code  # bad usage or input
+EXIT_DEVICE = DeviceError.exit_code  # device or kernel-build failure
+EXIT_INTERRUPTED = 130  # 128 + SIGINT, the shell's convention; the partial results are written
+
+# Results are for sharing: mkstemp makes its files private.
+JSON_MODE = 0o644
+
+
+def parse_sets(items: list[str] | None) -> dict[str, str]:
+    """--set KEY=VALUE options as a dict of overrides."""
+    out = {}
+    for it in items or []:
+        key, sep, value = it.partition("=")
+        if not sep or not key.strip():
+            raise InputError(f"--set {it}: expected KEY=VALUE")
+        out[key.strip()] = value.strip()
+    return out
+
+
+def load_scene_from_args(args):
+    """The scene a command names: args.scene, with --width/--height/--set/--allow-outside-paths
+    where the command has them."""
+    kw = {}
+    if getattr(args, "width", None):
+        kw["width"] = args.width
+    if getattr(args, "height", None):
+        kw["height"] = args.height
+    return load_scene(args.scene, allow_outside_paths=getattr(args, "allow_outside_paths", False), **kw, **parse_sets(getattr(args, "set", None)))
+
+
+def add_allow_outside_paths(parser) -> None:
+    parser.add_argument(
+        "--allow-outside-paths",
+        action="store_true",
+        help="let the scene refer to files outside its folder (absolute paths, or .. leading out of it)",
+    )
+
+
+def json_default(o):
+    """numpy values in JSON: integers, floats and arrays as such, anything else as its str."""
+    if isinstance(o, np.integer):
+        return int(o)
+    if isinstance(o, np.floating):
+        return float(o)
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    return str(o)
+
+
+def write_json(path, obj) -> Path:
+    """Writes `obj` as indented JSON, atomically (temp file, then rename); numpy values allowed."""
+    path = Path(path)
+    folder = path.parent if str(path.parent) else Path(".")
+    folder.mkdir(parents=True, exist_ok=True)
+    fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{path.name}-")
+    with os.fdopen(fd, "w") as f:
+        json.dump(obj, f, indent=2, default=json_default)
+        f.write("\n")
+    os.chmod(tmp, JSON_MODE)
+    os.replace(tmp, path)
+    return path
