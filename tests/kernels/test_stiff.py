@@ -28,7 +28,9 @@ ITERATIONS_64 = 40
 # Solution error allowed beyond the threshold's own: the linearised bound |dp/dC| |C| is exact
 # only to first order, and the walk's last step overshoots or undershoots by as much again.
 NONLINEAR_FACTOR = 2.0
-WALK_OK, WALK_SINGULAR, WALK_TIR = 0, 2, 3
+# The walk's failure codes, the host's names of them (tests/integrators/test_kernel_constants.py
+# checks those against the kernel's WALK_* codes).
+WALK_OK, WALK_SINGULAR, WALK_TIR = (CAUSES.index(c) for c in ("success", "singular", "tir"))
 # Where a configuration is stiff (|dC/dp| large) the threshold's displacement is negligible and
 # the float32 walk is limited by the resolution of its positions instead: it stops once a Newton
 # step is below 4 ulps of the coordinates (kernels/manifold/walk_impl.h, WALK_RESOLUTION_ULPS).
