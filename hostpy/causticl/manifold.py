@@ -1,4 +1,4 @@
-"""Batch manifold walks on the device, for kernel-level checks (design 5.4).
+"""Batch manifold walks on the device, for kernel-level checks (the tests of tests/kernels).
 
     out = causticl.manifold.solve(scene, shading_points, light_points, init, caster="ring")
 

@@ -44,7 +44,7 @@ typedef struct {
 
 #ifdef SMS
 // Receiver -> caster^k -> caustic light paths with 1 <= k <= MAX_CHAIN, starting at a vertex that
-// handed SMS a request, are SMS's to estimate (notes 5.5): the path tracer leaves them out, both
+// handed SMS a request, are SMS's to estimate, not the path tracer's: the path tracer leaves them out, both
 // as emitter hits and as next-event estimation from the last caster, so they count once.
 inline bool sms_covers(const SceneData* sc, int sms_depth, bool sms_chain, int k, int light) {
     return sms_depth >= 0 && sms_chain && k >= 1 && k <= MAX_CHAIN && light >= 0 && (sc->lights[light].flags & LIGHT_CAUSTIC);

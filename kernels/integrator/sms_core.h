@@ -1,6 +1,6 @@
 // SMS building blocks shared by the SMS pass (sms.cl) and the reuse passes (reuse.cl): the
 // receiver context, light points, one walk from a start direction (two-stage where casters carry
-// normal maps), the contribution of a solution, and the estimators.
+// normal maps), the contribution of a solution, and the estimators (Zeltner et al. 2020: Zeltner, Georgiev, Jakob, "Specular Manifold Sampling for Rendering High-Frequency Caustics and Glints").
 #pragma once
 #include "scene/scene.h"
 #include "scene/lights.h"
@@ -38,7 +38,7 @@ typedef struct {
     bool valid;
 } LightPoint;
 
-// One point on one caustic emitter, chosen uniformly among them (notes 4.2: shared by every
+// One point on one caustic emitter, chosen uniformly among them (as in MNEE: shared by every
 // trial and every caster of this SMS call).
 inline LightPoint sms_light_point(const SceneData* sc, Rng* rng) {
     LightPoint lp;
@@ -84,7 +84,7 @@ inline LightPoint sms_light_point(const SceneData* sc, Rng* rng) {
 }
 
 // The distinct solutions of one estimate, identified by direction from x0 and chain length
-// (notes 5.1); full sets take no more (never below M = SMS_MAX_SOLUTIONS trials).
+// (Zeltner et al. 2020, biased SMS); full sets take no more (never below M = SMS_MAX_SOLUTIONS trials).
 typedef struct {
     vec3 dir[SMS_MAX_SOLUTIONS];
     int k[SMS_MAX_SOLUTIONS];
@@ -121,7 +121,7 @@ inline WalkConfig walk_config(const SceneData* sc, __global const SMSConfig* cfg
 
 inline void stat_add(int* st, int k, int v) { st[k] += v; }
 
-// Stage-1 target slope of the two-stage walk (notes 4.3): a normal drawn from the map's slope
+// Stage-1 target slope of the two-stage walk (Zeltner et al. 2020): a normal drawn from the map's slope
 // distribution (LEAN Gaussian of the whole map), as an offset normal on the smoothed surface.
 inline vec3 twostage_offset(const SceneData* sc, int material, Rng* rng) {
 #ifdef HAS_NORMALMAP
@@ -236,7 +236,7 @@ inline int sms_walk_from(const SceneData* sc, const Receiver* rc, vec3 dir, int 
     return e;
 }
 
-// Glossy casters (notes 4.4): one microfacet normal per SMS call and caster, drawn from
+// Glossy casters (Zeltner et al. 2020): one microfacet normal per SMS call and caster, drawn from
 // D(m) cos(theta_m) in the caster's shading frame, is the target of every walk on that caster
 // (the offset manifold walk); the contribution is the full BSDF times the solid-angle-to-half-
 // vector Jacobian, divided by that density. Smooth casters walk on m = n with weight 1.
@@ -385,7 +385,7 @@ inline vec3 solution_contribution(const SceneData* sc, const Receiver* rc, const
                                   const WalkConfig* wc, int* st);
 
 // Start direction of a trial: toward a uniform area sample on the caster (SMS), or toward the
-// caster's bounding-box centre (conductors) / the light point (dielectrics) for MNEE (notes 4.2).
+// caster's bounding-box centre (conductors) / the light point (dielectrics) for MNEE (Hanika et al. 2015).
 #ifdef MNEE
 inline vec3 mnee_target(__global const ShapeInfo* shp, const SceneData* sc, vec3 xl) {
     int kind = sc->materials[shp->material].kind;

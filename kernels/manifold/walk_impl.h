@@ -5,7 +5,7 @@
 // geometry term of a solution. manifold/manifold.h includes this file once, in float or (with
 // WALK_FP64) in double, after the differential geometry of that precision; no #pragma once.
 //
-// Constraint (design 7): the angle difference between the outgoing direction and the scattered
+// Constraint (Zeltner et al. 2020's angle form): the angle difference between the outgoing direction and the scattered
 // incoming direction, in spherical coordinates of a frame whose equator passes through the
 // reference direction, so neither direction is ever near a pole, with the azimuth wrapped.
 #include "common/real.h"
@@ -66,7 +66,7 @@ inline bool RS(m2_inverse)(rfloat4 m, rfloat4* inv) {
     return true;
 }
 
-// ---- the shading frame of a vertex and its derivatives (notes 1.4) ----
+// ---- the shading frame of a vertex and its derivatives (second derivatives of p ignored) ----
 #ifdef REAL_DOUBLE
 // Double-precision twin of base_frame_derivs (geometry/frame.h), for vertices without a normal map.
 inline void RS(base_frame)(rfloat3 n, rfloat3 dpdu, rfloat3 dndu, rfloat3 dndv, RS(MVertex)* v) {
@@ -112,8 +112,8 @@ inline void RS(vertex_frame_from_nm)(const NMFrame* f, RS(MVertex)* v) {
 }
 
 // Vertex at a hit of the ray from o along d, traced from the offset origin o_trace:
-// differential geometry, frame (normal-mapped at the given smoothing, notes 4.3), the scattering
-// type. A twosided conductor faces the side the ray came from (notes 1.4: the ring is seen from
+// differential geometry, frame (normal-mapped at the given smoothing, for two-stage walks), the scattering
+// type. A twosided conductor faces the side the ray came from (a ring's caustic comes from its
 // inside).
 inline void RS(make_vertex)(const SceneData* sc, const Hit* h, rfloat3 o_trace, rfloat3 o, rfloat3 d, float smoothing, rfloat3 offset,
                             RS(MVertex)* v) {
@@ -167,7 +167,7 @@ inline rfloat3 RS(offset_normal)(const RS(MVertex)* v, rfloat3* dm_du, rfloat3* 
     return v->s * v->o.x + v->t * v->o.y + v->n * v->o.z;
 }
 
-// ---- scattering T(w) about the normal m and its derivative along (dw, dm) (notes 2.2) ----
+// ---- scattering T(w) about the normal m and its derivative along (dw, dm) ----
 // w points away from the surface. Reflection when eta == 1, else refraction through the
 // interface of relative IOR eta (int/ext), from whichever side w is on. False on TIR.
 inline bool RS(scatter)(rfloat3 w, rfloat3 m, rfloat eta, rfloat3 dw, rfloat3 dm, rfloat3* t_out, rfloat3* dt_out) {
@@ -287,7 +287,7 @@ inline int RS(vertex_constraint)(const RS(MVertex)* v, rfloat3 xp, rfloat3 dpp_d
     dmm[2] = dmm[3] = dmm[4] = dmm[5] = z;
     rfloat2 dc[6];
     if (halfvector) {
-        // h = sign (wi + eta' wo) / |.| (notes 2.1); eta' inverted when wi is on the back side.
+        // h = sign (wi + eta' wo) / |.| (generalized half vector); eta' inverted when wi is on the back side.
         rfloat eta = v->eta;
         if (eta != RL(1.0) && RS(rdot)(wi, v->gn) < RL(0.0)) eta = RL(1.0) / eta;
         rfloat sign = eta == RL(1.0) ? RL(1.0) : RL(-1.0);
@@ -371,7 +371,7 @@ inline bool RS(solve_chain)(const RS(ChainSystem)* sys, int k, const rfloat2* r,
     return true;
 }
 
-// ---- tracing a chain: seeding and reprojection (notes 3.3, 6.1, 6.3) ----
+// ---- tracing a chain: seeding, and reprojection of each Newton step onto the surfaces ----
 // Rays are cast in float through the BVH; the hit primitive's differential geometry is then
 // evaluated in the walk's precision.
 typedef struct {
@@ -431,7 +431,7 @@ typedef struct {
 } RS(WalkParams);
 
 // After convergence: a dielectric vertex must refract and a conductor reflect, judged with the
-// geometric normal (notes 3.4; the half-vector form also converges to the wrong event type).
+// geometric normal (the half-vector form also converges to the wrong event type).
 inline bool RS(event_types_ok)(const RS(Chain)* ch, rfloat3 x0, rfloat3 xl) {
     for (int i = 0; i < ch->k; ++i) {
         const RS(MVertex)* v = &ch->v[i];
@@ -554,7 +554,7 @@ inline void RS(tangents)(rfloat3 n, rfloat3* a, rfloat3* b) {
     *b = RS(rcross)(n, *a);
 }
 
-// Generalized geometry term of a solution (notes 5.3, 5.4): G = |cos theta_1| / |x0 - x1|^2 *
+// Generalized geometry term of a solution (Zeltner et al. 2020): G = |cos theta_1| / |x0 - x1|^2 *
 // |det(dx1/dxl)|, dx1/dxl in orthonormal tangent coordinates at x1 and at the light point,
 // from the implicit function theorem on the chain's constraints (any constraint with the same
 // solutions gives the same derivative). light_n: the light's normal (area light), or the

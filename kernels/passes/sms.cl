@@ -5,7 +5,7 @@
 
 // The program carries the one estimator its method uses.
 #ifndef SMS_UNBIASED
-// Biased SMS (notes 5.1): M trials per caster, distinct solutions summed, no 1/M.
+// Biased SMS (Zeltner et al. 2020): M trials per caster, distinct solutions summed, no 1/M.
 inline vec3 estimate_biased(const SceneData* sc, const Receiver* rc, int caster, const LightPoint* lp, const WalkConfig* wc, int trials, bool mnee,
                             Rng* rng, int* st) {
     CasterOffset co = caster_offset(sc, caster, rng);
@@ -24,7 +24,7 @@ inline vec3 estimate_biased(const SceneData* sc, const Receiver* rc, int caster,
 #endif
 
 #ifdef SMS_UNBIASED
-// Unbiased SMS (notes 5.2): one solution, weighted by the number of Bernoulli trials it takes to
+// Unbiased SMS (Zeltner et al. 2020): one solution, weighted by the number of Bernoulli trials it takes to
 // find it again, an unbiased estimate of 1/p. A cap on the trials (counted) bounds the loop.
 inline vec3 estimate_unbiased(const SceneData* sc, const Receiver* rc, int caster, const LightPoint* lp, const WalkConfig* wc, int max_trials, Rng* rng,
                               int* st) {

@@ -1,4 +1,4 @@
-"""`causticl bench devices --quick` (design 5.1): runs on the PoCL CPU device and writes every
+"""`causticl bench devices --quick`: runs on the PoCL CPU device and writes every
 field, with values that hold by construction of the workload (hits do not depend on the
 work-group size, a cold cache misses and a warm one hits, the first device agrees with itself)."""
 

@@ -1,4 +1,4 @@
-"""`causticl compare` (design 5.1, 6): equal-time renders of several methods against a reference,
+"""`causticl compare`: equal-time renders of several methods against a reference,
 results.json, the error-vs-time plot and the image grid. The checks recompute what the command
 reports from the files it wrote (float64 numpy), and place the inset by brute force."""
 

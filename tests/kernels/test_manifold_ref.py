@@ -105,7 +105,7 @@ def test_normals_and_frames(rng):
             dn = fd_field(shape, uv, "n")
             ds = fd_field(shape, uv, "s")
             dt = fd_field(shape, uv, "t")
-            # The frame derivative ignores second derivatives of p (notes 1.4): add that term back
+            # The frame derivative ignores second derivatives of p: add that term back
             # from a finite difference of dp_du before comparing with the exact derivative of s.
             ddp = fd_field(shape, uv, "dp_du")
             s_raw = np.linalg.norm(v["dp_du"] - v["n"] * (v["n"] @ v["dp_du"]))

@@ -1,5 +1,5 @@
 """Robustness and security: hostile scene files, absurd sizes, bad input through the command line
-(exit statuses of design 5.1), the device memory plan, checkpoints and resume (bitwise against an
+(the exit statuses of causticl.commands.common), the device memory plan, checkpoints and resume (bitwise against an
 uninterrupted render), Ctrl-C and SIGTERM, concurrent runs on one build cache, corrupt cache
 entries. Fuzzing is tests/test_fuzz.py; the long soak is bench/soak.py."""
 

@@ -1,7 +1,8 @@
 """Float64 numpy reference of specular manifold sampling: the oracle for the OpenCL walk kernel.
 
-Written from the equations of /work/shared/notes/sms-reference-implementation.md (sections 1-6),
-with the conventions the kernel implements; it uses no causticl code at all.
+Written from the equations of specular manifold sampling (Zeltner, Georgiev, Jakob, "Specular
+Manifold Sampling for Rendering High-Frequency Caustics and Glints", 2020) and manifold
+exploration (Jakob and Marschner 2012), with the conventions the kernel implements; it uses no causticl code at all.
 
 Public API
 ----------
@@ -66,7 +67,7 @@ Walk
     event_check(chain, x0, xl) -> bool;  scene_scale(shapes) -> float;  visible(shapes, a, b, scale)
 
 Contribution
-    orthonormalize(vertex) -> vertex with an orthonormal unit-speed (u, v)   (notes 1.3)
+    orthonormalize(vertex) -> vertex with an orthonormal unit-speed (u, v)   (Gram-Schmidt on dp_du, dp_dv)
     orthonormal_tangents(dp_du, dp_dv) -> (2, 3);  perpendicular_basis(d) -> (2, 3) tangents of d
     geometry_term(chain, x0, xl, light_tangents=None, clamp=False, offsets=None) -> float
         light_tangents None: point light (tangents perpendicular to light -> last vertex)
@@ -81,7 +82,7 @@ Failure codes (the kernel uses the same numbers)
     SUCCESS 0, MISSED_REPROJECTION 1, SINGULAR 2, TIR 3, NO_PROGRESS 4, BUDGET 5, WRONG_EVENT 6,
     DEGENERATE_SEGMENT 7.
 
-Conventions decided here (beyond the notes)
+Conventions decided here (beyond the papers)
 - Singular system: a pivot block P_i of the block Thomas elimination is singular when
   |det P_i| < SINGULAR_DET_REL * |dp_du_i| |dp_dv_i| (i.e. below 1e-12 in metric units,
   constraint radians per length squared) or not finite. The half-vector constraint also reports
@@ -177,7 +178,7 @@ class Dielectric:
 
 
 def shading_frame(n, dp_du, dn_du, dn_dv):
-    """s, t and their derivatives from n, dp_du, dn (notes 1.4; second derivatives of p ignored)."""
+    """s, t and their derivatives from n, dp_du, dn (second derivatives of p ignored)."""
     s_raw = dp_du - n * (n @ dp_du)
     length = np.linalg.norm(s_raw)
     if not length > 0.0:
@@ -209,7 +210,7 @@ def _make_vertex(shape, p, n, gn, dp_du, dp_dv, dn_du, dn_dv, uv, wi):
 
 
 def orthonormalize(v):
-    """The vertex reparameterized so that (dp_du, dp_dv) is orthonormal (notes 1.3).
+    """The vertex reparameterized so that (dp_du, dp_dv) is orthonormal.
 
     Every derivative pair (p, n, s, t) gets the same linear map, so the result is the exact
     derivative with respect to the new parameters."""
@@ -301,7 +302,7 @@ def slope_lookup(slopes, uv, tiles=1.0):
     """Bilinear slope lookup with texel centres at (i + 0.5) / res, clamp to edge, tiling.
 
     Returns (value (2,), d/du (2,), d/dv (2,)); the derivative is the per-texel constant one of
-    the bilinear interpolant, zero where the clamp is active (notes 1.6)."""
+    the bilinear interpolant, zero where the clamp is active."""
     H, W = slopes.shape[:2]
     u = (uv[0] * tiles) % 1.0
     v = (uv[1] * tiles) % 1.0
@@ -701,7 +702,7 @@ def constraint(chain, x0, xl, kind="angle", frames=None, offsets=None, min_segme
 
 
 def solve_blocks(A, B, Cn, r, scales=None):
-    """Block Thomas solve of the block tridiagonal J dx = r (notes 2.4).
+    """Block Thomas solve of the block tridiagonal J dx = r (one 2x2 block per vertex).
 
     scales: per-vertex |dp_du||dp_dv| for the singularity rule (module doc); None: exact zero only.
     Raises ManifoldFailure(SINGULAR)."""
@@ -781,7 +782,7 @@ def trace_chain(shapes, x0, target, chain_length, first_shape=None, expected=Non
 
 
 def event_check(chain, x0, xl):
-    """Post-convergence check (notes 3.4): dielectrics refract, conductors reflect (geometric normal)."""
+    """Post-convergence check: dielectrics refract, conductors reflect (geometric normal)."""
     pts = [np.asarray(x0, float)] + [v["p"] for v in chain] + [np.asarray(xl, float)]
     for i, v in enumerate(chain):
         wx = pts[i] - v["p"]
@@ -806,7 +807,7 @@ def _shape_index(shapes, s):
 
 def walk(shapes, x0, xl, first_shape, init_point=None, sample=None, chain_length=1, constraint="angle",
          max_iterations=20, threshold=1e-5, offsets=None, scene_scale=None):
-    """Newton manifold walk (notes 3.1, 3.2, 6.3 with the bookkeeping fixes); see the module doc."""
+    """Newton manifold walk (Newton steps reprojected onto the surfaces); see the module doc."""
     kind = constraint
     x0 = np.asarray(x0, float)
     xl = np.asarray(xl, float)
@@ -887,7 +888,7 @@ def solve(shapes, shading_points, light_points, init, first_shape, chain_length=
 
 
 def geometry_term(chain, x0, xl, light_tangents=None, clamp=False, offsets=None):
-    """G = |cos theta_1| / |x0 - x1|^2 * |det dx1/dx_light| (notes 5.3, 5.4), from the half-vector
+    """G = |cos theta_1| / |x0 - x1|^2 * |det dx1/dx_light| (Zeltner et al. 2020), from the half-vector
     constraint with orthonormal tangent parameterizations at every vertex and at the light.
 
     light_tangents: the area light's (dp_du, dp_dv) (orthonormalized here); None for a point
