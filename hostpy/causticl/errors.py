@@ -1,4 +1,4 @@
-"""Error types that map to the command line's exit statuses (design 5.1)."""
+"""Error types that map to the command line's exit statuses (README, "Command line")."""
 
 
 class CausticlError(Exception):

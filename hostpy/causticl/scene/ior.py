@@ -10,7 +10,7 @@ literature), so a scene that names a material renders with the numbers Mitsuba w
     p = mi.traverse(mi.load_dict({"type": "conductor", "material": NAME}))
     p["eta.value"], p["k.value"]
 
-The values are Mitsuba's float32 numbers printed exactly. tests/test_scene_xml.py re-derives them
+The values are Mitsuba's float32 numbers printed exactly. tests/scene/test_scene_xml.py re-derives them
 from Mitsuba and compares. Conductors whose RGB reduction Mitsuba had to clamp out of gamut (AlAs,
 AlSb, MgO, SiC) and non-absorbing entries (CsI, SnTe, ThF4) are left out on purpose.
 """
