@@ -119,7 +119,9 @@ def cmd_render(args) -> int:
         raise InputError(f"--checkpoint {args.checkpoint}: expected a number of seconds, 0 or more (0: after every pass)")
     if args.resume and not ckpt.exists():
         raise InputError(f"--resume: no checkpoint {ckpt} (render with --checkpoint SECONDS first)")
-    result = _render.render(
+    from causticl.commands import cluster_options  # issue 21: --workers / --scheduler
+
+    result = (cluster_options.render_function(args) or _render.render)(
         scene,
         method=args.method,
         spp=args.spp,
@@ -228,6 +230,9 @@ def build_parser() -> argparse.ArgumentParser:
     w.set_defaults(func=cmd_warm)
     for module in COMMAND_MODULES:
         importlib.import_module(module).register(sub)
+    from causticl.commands import cluster_options  # issue 21: --workers, --scheduler, --chunk
+
+    cluster_options.register(r, sub.choices["sequence"], _load, EXIT_INTERRUPTED)
     return p
 
 
