@@ -99,8 +99,8 @@ def _local_frames(sc, start, n, **kw):
 def test_sequence_in_chunks_equals_local_runs_of_the_chunks(local_cluster, tmp_path):
     from causticl.imageio import read_image
 
-    sc = _scene("moving-light")
-    kw = dict(method="reuse", temporal=True, spp=4, device="cpu", seed=3)
+    sc = _scene("moving-light", 16, 12)
+    kw = dict(method="reuse", temporal=True, spp=2, device="cpu", seed=3)
     pattern = str(tmp_path / "f_%02d.exr")
     out = cluster.render_sequence_cluster(sc, 6, pattern, chunk=3, scheduler=local_cluster.scheduler_address, progress=False, log=lambda m: None, **kw)
     local = {**_local_frames(sc, 0, 3, **kw), **_local_frames(sc, 3, 3, **kw)}
@@ -141,8 +141,8 @@ def _kill_a_worker_mid_chunk(lc, folder, killed: dict) -> None:
 def test_a_worker_killed_mid_task_and_every_frame_is_written_once(local_cluster, tmp_path):
     from causticl.imageio import read_image
 
-    sc = _scene("moving-light")
-    kw = dict(method="sms", spp=8, device="cpu", seed=5)
+    sc = _scene("moving-light", 16, 12)
+    kw = dict(method="sms", spp=4, device="cpu", seed=5)
     pattern = str(tmp_path / "f_%02d.exr")
     killed: dict = {}
     killer = threading.Thread(target=_kill_a_worker_mid_chunk, args=(local_cluster, tmp_path, killed), daemon=True)
@@ -155,10 +155,40 @@ def test_a_worker_killed_mid_task_and_every_frame_is_written_once(local_cluster,
     # Every frame once, whole, and no temporary file or job folder left behind.
     assert sorted(os.listdir(tmp_path)) == [f"f_{f:02d}.exr" for f in range(6)]
     for f in range(6):
-        assert read_image(pattern % f).shape == (24, 32, 3)
+        assert read_image(pattern % f).shape == (12, 16, 3)
     # Frames written before the kill were not written again by the chunk's second try.
     for f, mtime in killed["marked"].items():
         assert os.stat(pattern % f).st_mtime_ns == mtime
     local = _local_frames(sc, 0, 3, **kw)
     for f in range(3):
         assert np.array_equal(read_image(pattern % f), local[f])
+
+
+@needs_dask
+@pytest.mark.slow
+def test_ctrl_c_cancels_the_tasks_and_keeps_the_finished_frames(tmp_path):
+    """`causticl sequence --workers 2` and Ctrl-C (SIGINT to the whole process group, as a
+    terminal sends it): exit 130, the frames written are whole and have their stats lines, no
+    temporary file or job folder is left."""
+    import json
+    import subprocess
+
+    from causticl.imageio import read_image
+
+    pattern = str(tmp_path / "f_%02d.exr")
+    cmd = [sys.executable, "-m", "causticl.commands.cli", "sequence", "moving-light", "--frames", "24", "--chunk", "3", "--workers", "2",
+           "--width", "16", "--height", "12", "--spp", "4", "--method", "sms", "-o", pattern, "--stats", str(tmp_path / "s.jsonl"), "--quiet"]
+    proc = subprocess.Popen(cmd, start_new_session=True, stderr=subprocess.PIPE, text=True)
+    deadline = time.monotonic() + 180
+    while time.monotonic() < deadline and not list(tmp_path.glob("f_*.exr")) and proc.poll() is None:
+        time.sleep(0.1)
+    os.killpg(proc.pid, signal.SIGINT)
+    _, err = proc.communicate(timeout=120)
+    assert proc.returncode == 130, err
+    frames = sorted(tmp_path.glob("f_*.exr"))
+    assert 1 <= len(frames) < 24
+    assert sorted(p.name for p in tmp_path.iterdir()) == sorted([p.name for p in frames] + ["s.jsonl"])
+    for p in frames:
+        assert read_image(p).shape == (12, 16, 3)
+    lines = [json.loads(x) for x in (tmp_path / "s.jsonl").read_text().splitlines()]
+    assert {f"f_{s['frame']:02d}.exr" for s in lines} == {p.name for p in frames}
