@@ -54,7 +54,7 @@ def start_cluster(n, seq_scene, still_scene, seq_kw, still_kw, folder):
     """A LocalCluster of n workers, warmed: imports, device and program builds on every worker."""
     import distributed
 
-    lc = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=None, env=cluster.worker_env(n), silence_logs=logging.ERROR)
+    lc = distributed.LocalCluster(n_workers=n, threads_per_worker=1, processes=True, dashboard_address=":0", env=cluster.worker_env(n), silence_logs=logging.ERROR)
     quiet = dict(progress=False, log=lambda m: None, scheduler=lc.scheduler_address)
     cluster.render_sequence_cluster(seq_scene, n, str(Path(folder) / f"warm{n}_%04d.exr"), chunk=1, **quiet, **seq_kw)
     cluster.render_cluster(still_scene, **quiet, **still_kw)
@@ -118,6 +118,7 @@ def main() -> None:
     ap.add_argument("--still-spp", type=int, default=16)
     ap.add_argument("--repeat", type=int, default=2)
     args = ap.parse_args()
+    logging.getLogger("distributed").setLevel(logging.WARNING)  # the clusters' start and close
     seq_scene = load_scene(args.sequence_scene, width=args.width, height=args.height)
     still_scene = load_scene(args.still_scene, width=args.width, height=args.height)
     seq_kw = dict(method=args.method, spp=args.spp, device="cpu", seed=1)

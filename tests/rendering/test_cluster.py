@@ -33,7 +33,7 @@ def local_cluster():
     """Two worker processes, each with one thread and PoCL pinned to its share of the cores."""
     import logging
 
-    lc = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None, env=cluster.worker_env(2), silence_logs=logging.ERROR)
+    lc = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=":0", env=cluster.worker_env(2), silence_logs=logging.ERROR)
     try:
         yield lc
     finally:

@@ -81,7 +81,7 @@ def connect(workers: int | None = None, scheduler: str | None = None, log=None):
         )
         client = distributed.Client(cluster)
     try:
-        link = getattr(client, "dashboard_link", None)
+        link = dashboard(client)
         if link:
             log(f"causticl: Dask dashboard: {link}")
         yield client
@@ -89,6 +89,16 @@ def connect(workers: int | None = None, scheduler: str | None = None, log=None):
         client.close()
         if cluster is not None:
             cluster.close()
+
+
+def dashboard(client) -> str | None:
+    """The link to Dask's dashboard, when the scheduler serves one (it needs bokeh)."""
+    try:
+        if "dashboard" not in client.scheduler_info().get("services", {}):
+            return None
+        return client.dashboard_link
+    except Exception:  # an address the client cannot format: no link
+        return None
 
 
 def nbytes(obj) -> int:
@@ -295,7 +305,7 @@ def _run_still(client, scene, method, spp, seed, device, flags, resumed, progres
             "workers": nw, "tasks": len(futures), "retries": retries,
             "bytes_sent": scene_b * max(len(used), 1) + sent + received,
             "bytes": {"scene": scene_b, "scene_copies": max(len(used), 1), "parameters": sent, "results": received},
-            "tile_size": sets[0][0].w if sets and sets[0] else 0, "dashboard": getattr(client, "dashboard_link", None),
+            "tile_size": sets[0][0].w if sets and sets[0] else 0, "dashboard": dashboard(client),
             "workers_used": len(used),
         },
     }
@@ -419,7 +429,7 @@ def _run_chunks(client, scene, parts, pattern, job, options, progress) -> dict:
         "cluster": {
             "workers": nw, "tasks": len(futures), "retries": retries, "bytes_sent": scene_b * copies + sent + received,
             "bytes": {"scene": scene_b, "scene_copies": copies, "parameters": sent, "results": received},
-            "chunk": max(n for _, n in parts), "dashboard": getattr(client, "dashboard_link", None),
+            "chunk": max(n for _, n in parts), "dashboard": dashboard(client),
         },
     }
 
