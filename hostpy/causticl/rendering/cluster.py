@@ -256,6 +256,7 @@ def render_cluster(
     ref = engine.load_reference(reference, scene.width, scene.height)
     flags = {"caustics_layer": caustics_layer, "walk_fp64": walk_fp64}
     resumed = _load_resume(resume, scene, method, seed, spp, flags) if resume is not None else None
+    log = log or (None if progress else (lambda m: None))  # --quiet: not even the dashboard's link
     with connect(workers, scheduler, log) as client:
         job = _run_still(client, scene, method, spp, seed, device, flags, resumed, progress)
     return _still_result(scene, method, spp, seed, ref, job, resumed)
@@ -374,6 +375,7 @@ def render_sequence_cluster(scene, frames: int, pattern: str, *, chunk: int = DE
     parts = chunks(start, frames, chunk)
     job = uuid.uuid4().hex[:12]
     marks = cluster_tasks.job_dir(pattern, job)
+    log = log or (None if progress else (lambda m: None))
     try:
         with connect(workers, scheduler, log) as client:
             out = _run_chunks(client, scene, parts, pattern, job, options, progress)
