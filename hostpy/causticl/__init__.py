@@ -9,9 +9,8 @@ from causticl.opencl.cache import configure_pocl_cache
 
 configure_pocl_cache()  # before anything imports pyopencl and starts PoCL
 
-from causticl.version import __version__  # noqa: E402
-
 from causticl.errors import CausticlError, DeviceError, InputError  # noqa: E402
+from causticl.version import __version__  # noqa: E402
 
 # The API entry points import the OpenCL stack lazily, so `import causticl` stays cheap.
 _LAZY = {

@@ -100,3 +100,14 @@ def read_metadata(path) -> dict:
     out = {a.name.split(":", 1)[1]: a.value for a in spec.extra_attribs if a.name.startswith("causticl:")}
     inp.close()
     return out
+
+
+def json_default(o):
+    """numpy values in JSON: integers, floats and arrays as such, anything else as its str."""
+    if isinstance(o, np.integer):
+        return int(o)
+    if isinstance(o, np.floating):
+        return float(o)
+    if isinstance(o, np.ndarray):
+        return o.tolist()
+    return str(o)

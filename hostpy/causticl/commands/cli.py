@@ -14,7 +14,7 @@ import signal
 import sys
 from pathlib import Path
 
-from causticl.commands import bench_devices, compare, sequence, warm
+from causticl.commands import bench_devices, cluster_options, compare, sequence, warm
 from causticl.commands.common import (
     EXIT_DEVICE,
     EXIT_INTERRUPTED,
@@ -72,7 +72,7 @@ def cmd_render(args) -> int:
         raise InputError(f"--checkpoint {args.checkpoint}: expected a number of seconds, 0 or more (0: after every pass)")
     if args.resume and not ckpt.exists():
         raise InputError(f"--resume: no checkpoint {ckpt} (render with --checkpoint SECONDS first)")
-    result = engine.render(
+    result = (cluster_options.render_function(args) or engine.render)(
         scene,
         method=args.method,
         spp=args.spp,
@@ -177,6 +177,7 @@ def build_parser() -> argparse.ArgumentParser:
     w.set_defaults(func=cmd_warm)
     for module in COMMAND_MODULES:
         module.register(sub)
+    cluster_options.register(r, sub.choices["sequence"], load_scene_from_args, EXIT_INTERRUPTED)
     return p
 
 

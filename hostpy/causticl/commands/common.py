@@ -8,9 +8,8 @@ import os
 import tempfile
 from pathlib import Path
 
-import numpy as np
-
 from causticl.errors import DeviceError, InputError
+from causticl.imageio import json_default
 from causticl.scene import load_scene
 
 # Exit statuses of the `causticl` command.
@@ -51,17 +50,6 @@ def add_allow_outside_paths(parser) -> None:
         action="store_true",
         help="let the scene refer to files outside its folder (absolute paths, or .. leading out of it)",
     )
-
-
-def json_default(o):
-    """numpy values in JSON: integers, floats and arrays as such, anything else as its str."""
-    if isinstance(o, np.integer):
-        return int(o)
-    if isinstance(o, np.floating):
-        return float(o)
-    if isinstance(o, np.ndarray):
-        return o.tolist()
-    return str(o)
 
 
 def write_json(path, obj) -> Path:

@@ -12,7 +12,6 @@ from dataclasses import dataclass, field
 import numpy as np
 import pyopencl as cl
 
-from causticl.version import __version__
 from causticl.errors import InputError
 from causticl.imageio import read_image
 from causticl.integrators.base import PassIntegrator
@@ -29,6 +28,7 @@ from causticl.scene.model import Scene
 from causticl.upload import scenegpu
 from causticl.upload.features import FeatureSet, derive_features
 from causticl.upload.scenegpu import DeviceScene
+from causticl.version import __version__
 
 # Samples (pixels x spp) in a full-size pass: about a quarter second of path tracing on two CPU
 # cores, short enough that a time budget is met closely and the progress bar moves, long enough

@@ -23,7 +23,6 @@ import numpy as np
 from causticl.errors import InputError
 from causticl.scene import model
 
-
 # Every rendering method, in the order the documentation and `--help` list them.
 METHODS = ("pt", "sms", "sms-unbiased", "mnee", "reuse")
 # The methods that solve specular chains with manifold walks (everything but the path tracer).

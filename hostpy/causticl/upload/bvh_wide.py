@@ -9,11 +9,11 @@ from __future__ import annotations
 import numpy as np
 
 from causticl.opencl.constants import (
+    BVH_CHILD_ROW,
     BVH_LEAF_ANALYTIC,
     BVH_LEAF_COUNT_MASK,
     BVH_LEAF_COUNT_SHIFT,
     BVH_LEAF_OFFSET_SHIFT,
-    BVH_CHILD_ROW,
     BVH_NODE_ROWS,
     BVH_WIDTH,
     TRI_PACKET,

@@ -21,7 +21,6 @@ from causticl.errors import InputError
 from causticl.scene.checks import METHODS, SMS_METHODS
 from causticl.scene.model import Scene
 
-
 _SHAPE_SWITCH = {
     "mesh": "HAS_TRIANGLES",
     "rectangle": "HAS_RECTANGLE",

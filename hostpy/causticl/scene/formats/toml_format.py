@@ -10,9 +10,9 @@ a Mitsuba XML scene and its TOML form load into the same Scene.
 from __future__ import annotations
 
 import math
+import tomllib
 
 import numpy as np
-import tomllib
 
 from causticl.errors import InputError
 from causticl.normalmaps.procedural import MAX_SLOPE_CORRELATION
