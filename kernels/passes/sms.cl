@@ -24,6 +24,22 @@ inline vec3 estimate_biased(const SceneData* sc, const Receiver* rc, int caster,
 #endif
 
 #ifdef SMS_UNBIASED
+// Whether a trial found the estimate's solution again. Not the uniqueness threshold of biased
+// SMS (1 - cos < 1e-5 .. 1e-4, i.e. 4.5e-3 .. 1.4e-2 rad): two distinct solutions that close
+// (normal-mapped casters have many, in pairs near every fold of the caustic network) would count
+// as one, and the trials would then estimate 1 / (p1 + p2) for each, so the estimate of the pair
+// is the p-weighted mean of their contributions instead of their sum (issue 16: -6.5 % of the
+// caustic energy on plane, -12 % on ring-normalmapped). Two walks converged to the same root
+// differ by at most the convergence test's step bound, WALK_STEP_REL x solver threshold in angle
+// from x0 each (walk_impl.h, step_within_threshold), so that is the identity's tolerance (a
+// tighter user uniqueness threshold still applies). Compared as a chord, |a - b|^2 = 2 (1 - cos),
+// which float resolves at these angles where 1 - dot(a, b) rounds to 0.
+inline bool same_root(vec3 a, int ka, vec3 b, int kb, const WalkConfig* wc) {
+    float angle = 2.0f * (float)WALK_STEP_REL * wc->threshold;
+    float chord2 = m_min(angle * angle, 2.0f * wc->uniqueness);
+    return ka == kb && v3_len2(a - b) < chord2;
+}
+
 // Unbiased SMS (notes 5.2): one solution, weighted by the number of Bernoulli trials it takes to
 // find it again, an unbiased estimate of 1/p. A cap on the trials (counted) bounds the loop.
 inline vec3 estimate_unbiased(const SceneData* sc, const Receiver* rc, int caster, const LightPoint* lp, const WalkConfig* wc, int max_trials, Rng* rng,
@@ -40,7 +56,7 @@ inline vec3 estimate_unbiased(const SceneData* sc, const Receiver* rc, int caste
     for (int n = 1; n <= max_trials; ++n) {
         RS(Chain) tr;
         vec3 dt = trial_direction(sc, rc, caster, lp->p, false, rng);
-        if (sms_walk_from(sc, rc, dt, caster, co.m, lp->p, wc, true, rng, &tr, st, &seed_ok) == WALK_OK && same_solution(chain_direction(rc, &tr), tr.k, d, k, wc->uniqueness))
+        if (sms_walk_from(sc, rc, dt, caster, co.m, lp->p, wc, true, rng, &tr, st, &seed_ok) == WALK_OK && same_root(chain_direction(rc, &tr), tr.k, d, k, wc))
             return c * (float)n;
     }
     stat_add(st, SMS_STAT_TRIAL_CAP, 1);
