@@ -136,21 +136,38 @@ inline void RS(make_vertex)(const SceneData* sc, const Hit* h, rfloat3 o_trace, 
     bool dielectric = m->kind == MAT_DIELECTRIC || m->kind == MAT_ROUGHDIELECTRIC;
     v->eta = dielectric ? (rfloat)m->eta.x : RL(1.0);
     rfloat3 ns = g.ns, dndu = g.dndu, dndv = g.dndv;
-    if (!dielectric && (m->flags & MAT_TWOSIDED) && RS(rdot)(ns, d) > RL(0.0)) {
+    bool twosided = !dielectric && (m->flags & MAT_TWOSIDED);
+#ifdef HAS_NORMALMAP
+    if (m->normalmap >= 0) {
+        // The map perturbs the surface's own normal, and a twosided reflector then faces the side
+        // the ray came from with that perturbed normal: the path tracer's shading frame and
+        // bsdf_flip_side, and Mitsuba 3's normalmap(twosided(...)), as the reference scene nests
+        // them. Flipping the base normal before mapping (as for unmapped shapes below) mirrors
+        // the map's slopes seen from the back into another normal field, and a direction below
+        // the mapped normal but above the geometric surface got no reflection (issue 16).
+        NMFrame f;
+        nm_frame(sc->nm_infos, sc->nm_texels, m->normalmap, v->uv, smoothing, RS(r3_to_f3)(ns), RS(r3_to_f3)(g.dpdu),
+                 RS(r3_to_f3)(g.dpdv), RS(r3_to_f3)(dndu), RS(r3_to_f3)(dndv), &f);
+        RS(vertex_frame_from_nm)(&f, v);
+        if (twosided && RS(rdot)(v->n, d) > RL(0.0)) {
+            // (s, -t, -n): right-handed, the same reflection, the Fresnel cosine of the side seen.
+            v->n = -v->n;
+            v->dn_du = -v->dn_du;
+            v->dn_dv = -v->dn_dv;
+            v->t = -v->t;
+            v->dt_du = -v->dt_du;
+            v->dt_dv = -v->dt_dv;
+        }
+        if (twosided && RS(rdot)(v->gn, d) > RL(0.0)) v->gn = -v->gn;
+        return;
+    }
+#endif
+    if (twosided && RS(rdot)(ns, d) > RL(0.0)) {
         ns = -ns;
         dndu = -dndu;
         dndv = -dndv;
         v->gn = -v->gn;
     }
-#ifdef HAS_NORMALMAP
-    if (m->normalmap >= 0) {
-        NMFrame f;
-        nm_frame(sc->nm_infos, sc->nm_texels, m->normalmap, v->uv, smoothing, RS(r3_to_f3)(ns), RS(r3_to_f3)(g.dpdu),
-                 RS(r3_to_f3)(g.dpdv), RS(r3_to_f3)(dndu), RS(r3_to_f3)(dndv), &f);
-        RS(vertex_frame_from_nm)(&f, v);
-        return;
-    }
-#endif
 #ifdef REAL_DOUBLE
     RS(base_frame)(ns, g.dpdu, dndu, dndv, v);
 #else
