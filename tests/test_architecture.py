@@ -164,9 +164,10 @@ def test_module_and_function_sizes(name):
     assert long == [], f"{path.relative_to(REPO)}: {', '.join(long)}"
 
 
-# A reference to a document that only one machine has: the sibling folder of the checkout, or the
-# numbered sections of a design document that is not in the repository.
-_OUTSIDE = re.compile(r"\.\./shared|\bshared/(?:notes|design|paper)|\bdesign(?:\.md)?,? (?:section )?\d|\bnotes \d|/work/")
+# A reference to a document that only one machine has: the sibling folder of the checkout, the
+# numbered sections of a design document that is not in the repository, or an issue tracker's
+# numbers (the code says the point itself).
+_OUTSIDE = re.compile(r"\.\./shared|\bshared/(?:notes|design|paper)|\bdesign(?:\.md)?,? (?:section )?\d|\bnotes \d|/work/|\b[Ii]ssue \d")
 _TEXT_SUFFIXES = {".py", ".h", ".cl", ".md", ".toml", ".xml", ".sh", ".txt", ".cfg"}
 # The test that guards the rule names the patterns it looks for.
 _EXEMPT = {Path(__file__).resolve()}

@@ -144,7 +144,7 @@ inline void RS(make_vertex)(const SceneData* sc, const Hit* h, rfloat3 o_trace, 
         // bsdf_flip_side, and Mitsuba 3's normalmap(twosided(...)), as the reference scene nests
         // them. Flipping the base normal before mapping (as for unmapped shapes below) mirrors
         // the map's slopes seen from the back into another normal field, and a direction below
-        // the mapped normal but above the geometric surface got no reflection (issue 16).
+        // the mapped normal but above the geometric surface got no reflection.
         NMFrame f;
         nm_frame(sc->nm_infos, sc->nm_texels, m->normalmap, v->uv, smoothing, RS(r3_to_f3)(ns), RS(r3_to_f3)(g.dpdu),
                  RS(r3_to_f3)(g.dpdv), RS(r3_to_f3)(dndu), RS(r3_to_f3)(dndv), &f);

@@ -1,4 +1,4 @@
-"""causticl's path tracer against Mitsuba 3's `path` integrator on the same XML files (issue 3):
+"""causticl's path tracer against Mitsuba 3's `path` integrator on the same XML files:
 per-block agreement within both renders' own variance, and equal image means."""
 
 import numpy as np

@@ -1,4 +1,4 @@
-"""The unbiased references agree with path tracing (issue 16): the caustic energy (mean of the
+"""The unbiased references agree with path tracing: the caustic energy (mean of the
 caustics layer) of `sms-unbiased` and of long PT runs agree within PT's noise.
 
 The estimate PT is checked against is independent of the manifold walk: plain path tracing with

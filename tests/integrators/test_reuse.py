@@ -1,4 +1,4 @@
-"""The reuse method (issue 7): records found at a low sample rate contain the solutions SMS finds
+"""The reuse method: records found at a low sample rate contain the solutions SMS finds
 with many trials, ranges without records do no walk, and walks started from records need fewer
 Newton iterations than SMS's."""
 

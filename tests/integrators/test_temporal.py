@@ -1,4 +1,4 @@
-"""Temporal reuse and sequences (issue 8)."""
+"""Temporal reuse and sequences."""
 
 import json
 

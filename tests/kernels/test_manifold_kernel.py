@@ -1,5 +1,5 @@
 """The OpenCL manifold walk against the float64 reference (tests/manifold_ref.py) and against
-closed-form solutions (issue 5)."""
+closed-form solutions."""
 
 import manifold_ref as ref
 import manifold_scenes as ms
@@ -160,7 +160,7 @@ def test_walk_refracting_interface_closed_form(rng):
 
 
 def test_ring_three_solutions(rng):
-    """Issue 5: from receiver (4.218, 0, -3.074) and light point (-11.982, 10, 8.05), M = 64
+    """From receiver (4.218, 0, -3.074) and light point (-11.982, 10, 8.05), M = 64
     trials find the three solutions near the listed points."""
     sc, _ = ms.ring()
     m = 64

@@ -1,4 +1,4 @@
-"""Rendering on a Dask cluster (issue 21): a LocalCluster of 2 worker processes renders a still
+"""Rendering on a Dask cluster: a LocalCluster of 2 worker processes renders a still
 bitwise equal to the one-device render, a sequence in chunks equal frame for frame to local runs
 of the same chunks, and survives a worker killed in the middle of a task."""
 

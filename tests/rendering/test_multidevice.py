@@ -1,4 +1,4 @@
-"""Several devices render one frame (issue 11): PoCL's CPU split into sub-devices."""
+"""Several devices render one frame: PoCL's CPU split into sub-devices."""
 
 import numpy as np
 import pyopencl as cl

@@ -1,4 +1,4 @@
-"""The command line's cluster options (issue 21): `--workers N`, `--scheduler ADDRESS` on
+"""The command line's cluster options: `--workers N`, `--scheduler ADDRESS` on
 `render` and `sequence`, `--chunk K` on `sequence`. Without them nothing here runs and Dask is
 never imported; with them and no Dask, one line names the extra to install.
 

@@ -1,4 +1,4 @@
-"""Renders on a Dask cluster (issue 21): a still as tile sets, a sequence as chunks of frames.
+"""Renders on a Dask cluster: a still as tile sets, a sequence as chunks of frames.
 
     causticl render SCENE --spp N --workers 2                  an embedded LocalCluster of 2 processes
     causticl render SCENE --spp N --scheduler tcp://host:8786  the workers of a running cluster
