@@ -3,7 +3,7 @@
     python bench/make_slab_mesh.py [--out scenes/meshes] [--grid 128] [--seed 2]
 
 The reference scene's wavy front pane (Figure_18 meshes/plane_1.obj) is missing from the SMS
-snapshot; what is known of it (notes section 7.4, from the slab's border mesh) is a heightfield
+snapshot; what is known of it (from the slab's border mesh) is a heightfield
 near z = 0 over x in [-1, 1], y in [0, 2], heights with standard deviation 0.03, directional slope
 rms about 0.13, long wavelengths of 1-2 units, on a grid of spacing 2/256. This script makes a
 stand-in with those statistics, deterministically (fixed seed, fixed formatting: the same bytes on
@@ -43,7 +43,7 @@ X_RANGE = (-1.0, 1.0)
 Y_RANGE = (0.0, 2.0)
 # Wavelengths of the front pane's waves (units). With a uniform band [a, b] the mean of 1/lambda^2
 # is 1/(a b), so the expected directional slope rms is HEIGHT_STD * 2 pi / sqrt(2 a b) = 0.133 for
-# [0.5, 2]: the notes' 0.13, with most of the height in the 1-2 unit waves.
+# [0.5, 2]: the reference's 0.13, with most of the height in the 1-2 unit waves.
 WAVELENGTH_MIN = 0.5
 WAVELENGTH_MAX = 2.0
 # Enough waves that the surface looks random (no visible single wave train), few enough that
@@ -55,7 +55,7 @@ NUM_WAVES = 24
 MAX_NORMAL_ERROR_DEG = 0.1
 MAX_EDGE_NORMAL_ERROR_DEG = 2.0
 DEFAULT_GRID = 128
-# Of seeds 0-7 the one closest to the notes: directional slope rms 0.129 with x and y alike
+# Of seeds 0-7 the one closest to the reference: directional slope rms 0.129 with x and y alike
 # (0.120, 0.138), heights in [-0.069, 0.083] (the reference's edge: [-0.053, 0.063]).
 DEFAULT_SEED = 2
 

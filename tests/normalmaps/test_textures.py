@@ -14,7 +14,7 @@ def slopes_of(normals):
 
 def seam_ratio(normals, axis):
     """Mean |rgb| difference across the wrap edge over the mean between interior neighbours
-    (rgb = 0.5 (n + 1)), the measure of notes section 9 (0.037 vs 0.002 for the reference's
+    (rgb = 0.5 (n + 1)), the seam measure of docs/scenes.md (0.037 vs 0.002 for the reference's
     non-tileable Gaussian map, 0.003 vs 0.0023 for its tileable waves map)."""
     rgb = 0.5 * (normals.astype(np.float64) + 1.0)
     edge = np.abs(np.take(rgb, 0, axis=axis) - np.take(rgb, -1, axis=axis)).mean()

@@ -50,7 +50,7 @@ def _move_shape(shape, m: np.ndarray) -> None:
 
 def scene_at(scene: Scene, frame: int) -> Scene:
     """The scene at `frame`: its rotate/translate keys applied to their shapes and emitters (blur
-    keys act when the normal maps are built for the frame, causticl.normalmaps.convert.scene_normalmaps)."""
+    keys act when the normal maps are built for the frame, causticl.upload.normalmaps.scene_normalmaps)."""
     out = copy.deepcopy(scene)
     out.frame = frame
     for key in scene.animation:
