@@ -38,6 +38,35 @@ typedef struct {
     bool valid;
 } LightPoint;
 
+// A point on a sphere emitter (outward normals) only where some chain's last vertex can see it:
+// a point c + r n faces a point x of a caster or bouncer only if dot(n, x - c) > r, and over the
+// ball (b, R) bounding them all that needs cos(n, b - c) > (r - R) / |b - c|: uniform on that cap.
+// The rest of the sphere faces away from every chain (sms_contribution gives it 0), so leaving
+// it out changes no expectation. False where the cap is the whole sphere (area sampling).
+inline bool sphere_cap_toward_chains(const SceneData* sc, int shape, float2 u, PositionSample* ps) {
+#ifdef HAS_SPHERE
+    vec3 c;
+    float r;
+    if (!outward_sphere(sc, shape, &c, &r)) return false;
+    vec3 lo = v3s(INF_F), hi = v3s(-INF_F);
+    for (int i = 0; i < sc->consts->num_shapes; ++i) {
+        __global const ShapeInfo* s = &sc->surf.shapes[i];
+        if (!(s->flags & (SHAPE_CASTER | SHAPE_BOUNCER))) continue;
+        lo = v3_min(lo, v3_from4(s->bbox_min));
+        hi = v3_max(hi, v3_from4(s->bbox_max));
+    }
+    if (!(lo.x <= hi.x)) return false;
+    vec3 b = (lo + hi) * 0.5f, axis = b - c;
+    float R = 0.5f * v3_len(hi - lo), D = v3_len(axis);
+    float om = 1.0f - (r - R) / D;  // 1 - cos of the cap's half-angle
+    if (!(om < 2.0f) || !(om > 0.0f) || !(D > 0.0f)) return false;
+    *ps = sample_sphere_cap(c, r, axis * (1.0f / D), om, u);
+    return true;
+#else
+    return false;
+#endif
+}
+
 // One point on one caustic emitter, chosen uniformly among them (as in MNEE: shared by every
 // trial and every caster of this SMS call).
 inline LightPoint sms_light_point(const SceneData* sc, Rng* rng) {
@@ -72,7 +101,8 @@ inline LightPoint sms_light_point(const SceneData* sc, Rng* rng) {
 #endif
 #ifdef HAS_AREA_LIGHT
     if (L->kind == LIGHT_AREA) {
-        PositionSample ps = sample_shape(sc, L->shape, u2, u_tri);
+        PositionSample ps;
+        if (!sphere_cap_toward_chains(sc, L->shape, u2, &ps)) ps = sample_shape(sc, L->shape, u2, u_tri);
         lp.p = ps.p;
         lp.n = ps.n;
         lp.weight = (float)ncaustic / ps.pdf_area;
@@ -368,11 +398,32 @@ inline vec3 sms_contribution(const SceneData* sc, const Receiver* rc, const RS(C
 // Direction from x0 to the first vertex: what identifies a solution (with the chain length).
 inline vec3 chain_direction(const Receiver* rc, const RS(Chain)* ch) { return v3_normalize(RS(r3_to_f3)(ch->v[0].p) - rc->x0); }
 
-inline bool same_solution(vec3 a, int ka, vec3 b, int kb, float threshold) { return ka == kb && m_abs(v3_dot(a, b) - 1.0f) < threshold; }
+// Two first vertices that agree to this many units in the last place of their coordinates are
+// one solution (walk_impl.h's WALK_ROOT_ULPS).
+#define SMS_ROOT_ULPS ((float)WALK_ROOT_ULPS)
 
-inline bool solution_set_add(SolutionSet* set, vec3 d, int k, float threshold) {
+// The angle under which x0 sees SMS_ROOT_ULPS ulps (relative epsilon `eps`) of the larger
+// coordinate of x0 and p: directions from x0 closer than that cannot tell two points apart. Near
+// the world origin it is far below every threshold; a scene translated by 1e4 has float32
+// positions on a 1e-3 grid, and there it exceeds the thresholds, which are angles only.
+inline float resolution_angle(vec3 x0, vec3 p, float eps) {
+    float dist = v3_len(p - x0);
+    float coord = m_max(v3_max_abs(x0), v3_max_abs(p));
+    return dist > 0.0f ? SMS_ROOT_ULPS * eps * coord / dist : INF_F;
+}
+
+// Same chain length and directions within the threshold (1 - cos) or within the resolution
+// angle (compared as a chord, |a - b|^2 = 2 (1 - cos), which float resolves at small angles).
+inline bool same_solution(vec3 a, int ka, vec3 b, int kb, float threshold, float res) {
+    return ka == kb && (m_abs(v3_dot(a, b) - 1.0f) < threshold || v3_len2(a - b) < res * res);
+}
+
+// The resolution angle of a solution's first vertex seen from x0, at the walk's precision.
+inline float chain_resolution(const Receiver* rc, const RS(Chain)* ch) { return resolution_angle(rc->x0, RS(r3_to_f3)(ch->v[0].p), (float)R_EPS); }
+
+inline bool solution_set_add(SolutionSet* set, vec3 d, int k, float threshold, float res) {
     for (int j = 0; j < set->n; ++j)
-        if (same_solution(d, k, set->dir[j], set->k[j], threshold)) return false;
+        if (same_solution(d, k, set->dir[j], set->k[j], threshold, res)) return false;
     if (set->n == SMS_MAX_SOLUTIONS) return false;
     set->dir[set->n] = d;
     set->k[set->n] = k;

@@ -35,6 +35,9 @@
 // ~1e-6 at most, below the threshold: the rule only fires where the threshold asks for more than
 // the positions resolve. Two ulps are rounding noise, so the rule needs twice that.
 #define WALK_RESOLUTION_ULPS RL(4.0)
+// Two first vertices this many ulps of their coordinates apart are one solution (twice
+// WALK_RESOLUTION_ULPS: each walk stops within it of the root); sms_core.h's SMS_ROOT_ULPS.
+#define WALK_ROOT_ULPS RL(8.0)
 
 typedef struct {
     rfloat3 p, gn, n, s, t;
@@ -465,7 +468,7 @@ inline bool RS(step_below_resolution)(const RS(Chain)* ch, const rfloat2* dx) {
     for (int i = 0; i < ch->k; ++i) {
         const RS(MVertex)* v = &ch->v[i];
         rfloat3 step = v->dp_du * dx[i].x + v->dp_dv * dx[i].y;
-        rfloat coord = r_max(r_abs(v->p.x), r_max(r_abs(v->p.y), r_abs(v->p.z)));
+        rfloat coord = RS(rmax_abs)(v->p);
         if (!(RS(rlen)(step) <= WALK_RESOLUTION_ULPS * R_EPS * coord)) return false;
     }
     return true;
@@ -493,9 +496,17 @@ inline bool RS(step_within_threshold)(const RS(Chain)* ch, rfloat3 x0, const rfl
 inline bool RS(predicts_known)(const RS(Chain)* ch, rfloat3 x0, const rfloat2* dx, const RS(WalkParams)* wp) {
     if (wp->known_n == 0) return false;
     const RS(MVertex)* v0 = &ch->v[0];
-    vec3 d = v3_normalize(RS(r3_to_f3)(v0->p - (v0->dp_du * dx[0].x + v0->dp_dv * dx[0].y) - x0));
-    for (int j = 0; j < wp->known_n; ++j)
-        if (wp->known_k[j] == ch->k && m_abs(v3_dot(d, wp->known_dir[j]) - 1.0f) < wp->known_threshold) return true;
+    rfloat3 p = v0->p - (v0->dp_du * dx[0].x + v0->dp_dv * dx[0].y);
+    vec3 d = v3_normalize(RS(r3_to_f3)(p - x0));
+    // Within the resolution of the positions the prediction is the known solution too (the
+    // identity rule of the caller, sms_core.h: WALK_ROOT_ULPS ulps of the coordinates).
+    rfloat dist = RS(rlen)(p - x0);
+    rfloat coord = r_max(RS(rmax_abs)(p), RS(rmax_abs)(x0));
+    float res = dist > RL(0.0) ? (float)(WALK_ROOT_ULPS * R_EPS * coord / dist) : INF_F;
+    for (int j = 0; j < wp->known_n; ++j) {
+        vec3 e = wp->known_dir[j];
+        if (wp->known_k[j] == ch->k && (m_abs(v3_dot(d, e) - 1.0f) < wp->known_threshold || v3_len2(d - e) < res * res)) return true;
+    }
     return false;
 }
 

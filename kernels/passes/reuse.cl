@@ -38,8 +38,10 @@ inline int rec_age(float4 r) { return (int)(as_uint(r.w) >> 27); }
 
 inline bool same_record(float4 a, float4 b, vec3 anchor, float threshold) {
     if (rec_shape(a) != rec_shape(b) || rec_depth(a) != rec_depth(b) || rec_k(a) != rec_k(b)) return false;
-    vec3 da = v3_normalize(v3_from4(a) - anchor), db = v3_normalize(v3_from4(b) - anchor);
-    return m_abs(v3_dot(da, db) - 1.0f) < threshold;
+    // Records hold float32 positions: their resolution angle is float's (sms_core.h).
+    vec3 pa = v3_from4(a), pb = v3_from4(b);
+    vec3 da = v3_normalize(pa - anchor), db = v3_normalize(pb - anchor);
+    return same_solution(da, 0, db, 0, threshold, resolution_angle(anchor, pa, FLT_EPSILON));
 }
 
 // Adds `r` unless an equal record is there; false when the list is full.
@@ -219,7 +221,7 @@ __kernel void reuse_pass(SCENE_ARGS, __global const SMSRequest* requests, int sl
             bool seed_ok;
             vec3 d0 = v3_normalize(v3_from4(starts[j]) - rc.x0);
             if (sms_walk_from(&sc, &rc, d0, c, co.m, lp.p, &wc, false, &rng, &ch, st, &seed_ok) != WALK_OK) continue;
-            if (solution_set_add(&set, chain_direction(&rc, &ch), ch.k, wc.uniqueness)) est += solution_contribution(&sc, &rc, &ch, &lp, &co, &wc, st);
+            if (solution_set_add(&set, chain_direction(&rc, &ch), ch.k, wc.uniqueness, chain_resolution(&rc, &ch))) est += solution_contribution(&sc, &rc, &ch, &lp, &co, &wc, st);
         }
         vec3 c = est * rc.beta;
         if (v3_isfinite(c)) sum += c;

@@ -17,7 +17,7 @@ inline vec3 estimate_biased(const SceneData* sc, const Receiver* rc, int caster,
         bool seed_ok;
         vec3 d0 = trial_direction(sc, rc, caster, lp->p, mnee, rng);
         if (sms_walk_from(sc, rc, d0, caster, co.m, lp->p, wc, true, rng, &ch, st, &seed_ok) != WALK_OK) continue;
-        if (solution_set_add(&set, chain_direction(rc, &ch), ch.k, wc->uniqueness)) sum += solution_contribution(sc, rc, &ch, lp, &co, wc, st);
+        if (solution_set_add(&set, chain_direction(rc, &ch), ch.k, wc->uniqueness, chain_resolution(rc, &ch))) sum += solution_contribution(sc, rc, &ch, lp, &co, wc, st);
     }
     return sum;
 }
@@ -33,10 +33,14 @@ inline vec3 estimate_biased(const SceneData* sc, const Receiver* rc, int caster,
 // differ by at most the convergence test's step bound, WALK_STEP_REL x solver threshold in angle
 // from x0 each (walk_impl.h, step_within_threshold), so that is the identity's tolerance (a
 // tighter user uniqueness threshold still applies). Compared as a chord, |a - b|^2 = 2 (1 - cos),
-// which float resolves at these angles where 1 - dot(a, b) rounds to 0.
-inline bool same_root(vec3 a, int ka, vec3 b, int kb, const WalkConfig* wc) {
+// which float resolves at these angles where 1 - dot(a, b) rounds to 0. Far from the origin the
+// positions themselves are coarser than that angle (a scene translated by 1e4: 1e-3 in float32,
+// 1e-4 rad seen from 8 units), and the walks to one root then land up to a few ulps apart; `res`,
+// the resolution angle of the solution, then bounds the identity from below (without it the
+// trials rarely matched and the estimate of 1/p grew: 2.9x the caustic energy at 1e4).
+inline bool same_root(vec3 a, int ka, vec3 b, int kb, const WalkConfig* wc, float res) {
     float angle = 2.0f * (float)WALK_STEP_REL * wc->threshold;
-    float chord2 = m_min(angle * angle, 2.0f * wc->uniqueness);
+    float chord2 = m_max(m_min(angle * angle, 2.0f * wc->uniqueness), res * res);
     return ka == kb && v3_len2(a - b) < chord2;
 }
 
@@ -52,11 +56,12 @@ inline vec3 estimate_unbiased(const SceneData* sc, const Receiver* rc, int caste
     vec3 c = solution_contribution(sc, rc, &ch, lp, &co, wc, st);
     if (v3_is_black(c)) return c;
     vec3 d = chain_direction(rc, &ch);
+    float res = chain_resolution(rc, &ch);
     int k = ch.k;
     for (int n = 1; n <= max_trials; ++n) {
         RS(Chain) tr;
         vec3 dt = trial_direction(sc, rc, caster, lp->p, false, rng);
-        if (sms_walk_from(sc, rc, dt, caster, co.m, lp->p, wc, true, rng, &tr, st, &seed_ok) == WALK_OK && same_root(chain_direction(rc, &tr), tr.k, d, k, wc))
+        if (sms_walk_from(sc, rc, dt, caster, co.m, lp->p, wc, true, rng, &tr, st, &seed_ok) == WALK_OK && same_root(chain_direction(rc, &tr), tr.k, d, k, wc, res))
             return c * (float)n;
     }
     stat_add(st, SMS_STAT_TRIAL_CAP, 1);

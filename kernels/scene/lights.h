@@ -17,6 +17,16 @@ typedef struct {
 // Solid-angle density of reaching point p (normal n) on area light `li` from `ref`.
 inline float area_light_pdf(const SceneData* sc, int li, vec3 ref, vec3 p, vec3 n) {
     __global const Light* L = &sc->lights[li];
+#ifdef HAS_SPHERE
+    // A sphere seen from outside is sampled by its cone (light_sample): the density is uniform in
+    // solid angle over it.
+    vec3 c;
+    float r;
+    if (outward_sphere(sc, L->shape, &c, &r)) {
+        float om = sphere_cone_one_minus_cos(c, r, ref);
+        if (om > 0.0f) return L->select_pdf / (TWO_PI_F * om);
+    }
+#endif
     vec3 d = p - ref;
     float dist2 = v3_len2(d);
     float cos_l = m_abs(v3_dot(n, d)) / m_sqrt(dist2);
@@ -51,7 +61,24 @@ inline LightSample light_sample(const SceneData* sc, vec3 ref, float u_select, f
     switch (L->kind) {
 #ifdef HAS_AREA_LIGHT
     case LIGHT_AREA: {
-        PositionSample ps = sample_shape(sc, L->shape, u, u_rest);
+        // Spheres seen from outside: the cone they subtend, uniformly in solid angle (Mitsuba 3's
+        // sphere sample_direction); area sampling put half the points on the far side. Every
+        // other shape, and a sphere seen from inside, by area.
+        float cone_pdf = 0.0f;
+        PositionSample ps;
+#ifdef HAS_SPHERE
+        vec3 c;
+        float r;
+        if (outward_sphere(sc, L->shape, &c, &r)) {
+            float om = sphere_cone_one_minus_cos(c, r, ref);
+            if (om > 0.0f) {
+                ps = sample_sphere_cone(c, r, ref, om, u);
+                cone_pdf = 1.0f / (TWO_PI_F * om);
+            }
+        }
+        if (!(cone_pdf > 0.0f))
+#endif
+            ps = sample_shape(sc, L->shape, u, u_rest);
         vec3 d = ps.p - ref;
         float dist2 = v3_len2(d);
         float dist = m_sqrt(dist2);
@@ -62,7 +89,7 @@ inline LightSample light_sample(const SceneData* sc, vec3 ref, float u_select, f
         ls.p = ps.p;
         ls.wi = wi;
         ls.dist = dist;
-        ls.pdf = L->select_pdf * ps.pdf_area * dist2 / cos_l;
+        ls.pdf = cone_pdf > 0.0f ? L->select_pdf * cone_pdf : L->select_pdf * ps.pdf_area * dist2 / cos_l;
         ls.radiance = v3_from4(L->radiance);
         break;
     }

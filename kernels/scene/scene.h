@@ -49,6 +49,64 @@ inline PositionSample sample_shape(const SceneData* sc, int shape, float2 u, flo
     return sample_analytic(shp, &sc->surf.analytic[shp->prim_begin], u);
 }
 
+#ifdef HAS_SPHERE
+// A sphere's centre and radius when shape `shape` is a sphere with outward normals, else false.
+inline bool outward_sphere(const SceneData* sc, int shape, vec3* c, float* r) {
+    __global const ShapeInfo* shp = &sc->surf.shapes[shape];
+    if (shp->kind == SHAPE_MESH || (shp->flags & SHAPE_FLIP_NORMALS)) return false;
+    __global const AnalyticPrim* ap = &sc->surf.analytic[shp->prim_begin];
+    if (ap->kind != SHAPE_SPHERE) return false;
+    *c = v3_from4(ap->center);
+    *r = ap->center.w;
+    return true;
+}
+
+// 1 - cos of the half-angle of the cone a sphere (centre c, radius r) subtends from ref, or 0
+// when ref is not outside it (Mitsuba 3's sphere: area sampling there). In the form
+// s / (1 + sqrt(1 - s)), s = r^2 / d^2, which does not cancel for a small or far sphere.
+inline float sphere_cone_one_minus_cos(vec3 c, float r, vec3 ref) {
+    float d2 = v3_len2(c - ref);
+    float s = r * r / d2;
+    if (!(s < 1.0f)) return 0.0f;
+    return s / (1.0f + m_sqrt(1.0f - s));
+}
+
+// Uniform direction in the cone of a sphere seen from ref (om = sphere_cone_one_minus_cos), as
+// the point where it first meets the sphere: Mitsuba 3's sphere sample_direction. The angle
+// alpha at the centre between the point and ref follows from the angle theta at ref,
+// cos alpha = (d / r) sin^2 theta + cos theta sqrt(1 - (d / r)^2 sin^2 theta).
+inline PositionSample sample_sphere_cone(vec3 c, float r, vec3 ref, float om, float2 u) {
+    vec3 dc = ref - c;
+    float d = v3_len(dc);
+    float om_t = u.y * om;  // 1 - cos theta
+    float cos_t = 1.0f - om_t, sin2_t = om_t * (2.0f - om_t);
+    float k = d / r;
+    float cos_a = m_clamp(k * sin2_t + cos_t * m_safe_sqrt(1.0f - k * k * sin2_t), -1.0f, 1.0f);
+    float sin_a = m_safe_sqrt(1.0f - cos_a * cos_a);
+    float2 scp = m_sincos_2pi(u.x);
+    Frame f = frame_from_normal(dc * (1.0f / d));
+    PositionSample ps;
+    ps.n = frame_to_world(f, (vec3)(sin_a * scp.y, sin_a * scp.x, cos_a));
+    ps.p = c + ps.n * r;
+    ps.pdf_area = 0.0f;
+    return ps;
+}
+
+// Uniform point on the spherical cap of normals within the angle acos(1 - om) of `axis` (unit),
+// with its area density.
+inline PositionSample sample_sphere_cap(vec3 c, float r, vec3 axis, float om, float2 u) {
+    float om_t = u.y * om;
+    float sin_t = m_safe_sqrt(om_t * (2.0f - om_t));
+    float2 scp = m_sincos_2pi(u.x);
+    Frame f = frame_from_normal(axis);
+    PositionSample ps;
+    ps.n = frame_to_world(f, (vec3)(sin_t * scp.y, sin_t * scp.x, 1.0f - om_t));
+    ps.p = c + ps.n * r;
+    ps.pdf_area = 1.0f / (TWO_PI_F * r * r * om);
+    return ps;
+}
+#endif
+
 inline vec3 material_base_color(const SceneData* sc, const Material* m, float2 uv) {
 #ifdef HAS_TEXTURES
     if (m->texture >= 0) return tex_eval(&sc->tex, m->texture, uv);

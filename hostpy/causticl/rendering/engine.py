@@ -25,6 +25,7 @@ from causticl.rendering.film import Film, relmse, rmse
 from causticl.rendering.multidevice import DeviceGroup, open_group
 from causticl.scene import checks
 from causticl.scene.model import Scene
+from causticl.scene.precision import float32_walk_warning
 from causticl.upload import scenegpu
 from causticl.upload.features import FeatureSet, derive_features
 from causticl.upload.scenegpu import DeviceScene
@@ -141,6 +142,8 @@ def open_session(
     features, cls, built = build_program(
         scene, method, dev, ctx, caustics_layer=caustics_layer, walk_fp64=walk_fp64, temporal=temporal, extra_defines=extra_defines
     )
+    if features.has("SMS") and not features.has("WALK_FP64"):
+        warn_float32_walks(scene)
     host = scenegpu.host_scene(scene, features, frame=frame, normalmap_cache=normalmap_cache)
     extra_plan = cls.pass_plan(scene, features)
     # Before anything is allocated on the device (the BVH build included): the scene and pass
@@ -156,6 +159,15 @@ def open_session(
     tp = _time.perf_counter()
     integ.prime()
     return Session(scene, method, dev, features, built, devscene, integ, extra_plan, ctx, _time.perf_counter() - tp)
+
+
+def warn_float32_walks(scene: Scene) -> None:
+    """One warning line where float32 walks cannot resolve the scene's casters (scene/precision.py)."""
+    import warnings
+
+    msg = float32_walk_warning(scene)
+    if msg:
+        warnings.warn(msg, RuntimeWarning, stacklevel=3)
 
 
 def next_frame(sess: Session, scene: Scene, *, frame: int, normalmap_cache: dict | None = None) -> None:

@@ -187,3 +187,23 @@ def cylinder_placement(to_world: np.ndarray, p0, p1, radius: float) -> tuple[np.
     if rx == 0 or abs(rx - ry) > ISOTROPY_RTOL * max(rx, ry) or np.abs(off).max() > ISOTROPY_RTOL * gram.max():
         raise ValueError("to_world makes the cross-section non-circular or shears the cylinder (not supported)")
     return full, transform_point(full, np.zeros(3)), transform_point(full, np.array([0.0, 0.0, 1.0])), rx
+
+
+def translate_scene(scene, offset):
+    """A copy of `scene` with every shape, emitter and the camera moved by `offset`."""
+    import copy
+
+    s = copy.deepcopy(scene)
+    t = np.asarray(offset, dtype=np.float64).reshape(3)
+    m = translate(t)
+    for sh in s.shapes:
+        sh.to_world = m @ sh.to_world
+        sh.center = sh.center + t
+        sh.p0 = sh.p0 + t
+        sh.p1 = sh.p1 + t
+        if sh.vertices is not None:
+            sh.vertices = sh.vertices + t
+    for e in s.emitters:
+        e.position = e.position + t
+    s.camera.to_world = m @ s.camera.to_world
+    return s

@@ -34,6 +34,7 @@ from causticl.opencl.constants import (
     SHAPE_RECEIVER,
     TEX_KIND,
 )
+from causticl.scene.infer import scene_diagonal, shape_area
 from causticl.scene.model import Scene, Shape
 from causticl.scene.roles import shape_is_caster, shape_is_receiver
 from causticl.upload import bvh
@@ -401,15 +402,45 @@ def _triangle_arrays(geo: _Geometry) -> dict[str, np.ndarray]:
     }
 
 
+def emitter_power(scene: Scene, e) -> float:
+    """Emitted power of an emitter (mean over the colour channels), the light-selection weight of
+    next-event estimation: area lights pi L A (one-sided, cosine-weighted), point lights 4 pi I,
+    and the lights without a shape over the scene's bounding disk (directional: pi R^2 E) or
+    sphere (constant environment: 4 pi^2 R^2 L), as pbrt-v4's power light sampler does."""
+    if e.kind == "area":
+        return math.pi * float(np.mean(e.radiance)) * shape_area(scene.shapes[e.shape])
+    if e.kind == "point":
+        return 4.0 * math.pi * float(np.mean(e.intensity))
+    r = 0.5 * scene_diagonal(scene)
+    if e.kind == "directional":
+        return math.pi * r * r * float(np.mean(e.irradiance))
+    return 4.0 * math.pi * math.pi * r * r * float(np.mean(e.radiance))
+
+
+def light_select_pdfs(scene: Scene) -> np.ndarray:
+    """Selection probability of each emitter in next-event estimation: proportional to its power,
+    or uniform where all powers are equal (or any is not positive and finite), so that those
+    scenes keep their uniform choice bit for bit. The kernel walks these in order (a discrete CDF
+    over the short emitter list)."""
+    n = len(scene.emitters)
+    if n == 0:
+        return np.zeros(0)
+    power = np.array([emitter_power(scene, e) for e in scene.emitters], dtype=np.float64)
+    if not np.all(np.isfinite(power) & (power > 0.0)) or np.all(power == power[0]):
+        return np.full(n, 1.0 / n)
+    return power / power.sum()
+
+
 def _light_array(scene: Scene) -> tuple[np.ndarray, int]:
     """Light per emitter, and the index of the constant environment light (-1 for none)."""
     lights = structs.zeros("Light", len(scene.emitters))
     env = -1
+    select = light_select_pdfs(scene)
     for i, e in enumerate(scene.emitters):
         r = lights[i]
         r["kind"] = LIGHT_KIND[e.kind]
         r["shape"] = -1 if e.shape is None else e.shape
-        r["select_pdf"] = 1.0 / len(scene.emitters)
+        r["select_pdf"] = select[i]
         r["flags"] = LIGHT_CAUSTIC if e.caustic else 0
         if e.kind in ("area", "constant"):
             r["radiance"] = _f4(e.radiance)
