@@ -283,6 +283,8 @@ inline int RS(vertex_constraint)(const RS(MVertex)* v, rfloat3 xp, rfloat3 dpp_d
                                  rfloat3 dpn_dv, bool halfvector, rfloat min_seg, rfloat2* C, rfloat4* A, rfloat4* B, rfloat4* N) {
     rfloat3 dp = xp - v->p, dq = xn - v->p;
     rfloat li = RS(rlen)(dp), lo = RS(rlen)(dq);
+    // Nor has a segment within two ulps of the vertex's coordinates (far from the origin).
+    min_seg = r_max(min_seg, RL(2.0) * R_EPS * RS(rmax_abs)(v->p));
     if (!(li > min_seg) || !(lo > min_seg)) return WALK_DEGENERATE;
     rfloat3 wi = dp / li, wo = dq / lo;
     rfloat3 dm_du, dm_dv;
@@ -451,13 +453,19 @@ typedef struct {
 } RS(WalkParams);
 
 // After convergence: a dielectric vertex must refract and a conductor reflect, judged with the
-// geometric normal (the half-vector form also converges to the wrong event type).
+// geometric normal (the half-vector form also converges to the wrong event type). A neighbour
+// within WALK_ROOT_ULPS ulps of the vertex's coordinates of its tangent plane is on neither side
+// as far as the positions tell (far from the origin a grazing segment's side is rounding), and
+// does not decide.
 inline bool RS(event_types_ok)(const RS(Chain)* ch, rfloat3 x0, rfloat3 xl) {
     for (int i = 0; i < ch->k; ++i) {
         const RS(MVertex)* v = &ch->v[i];
         rfloat3 xp = i == 0 ? x0 : ch->v[i - 1].p;
         rfloat3 xn = i == ch->k - 1 ? xl : ch->v[i + 1].p;
-        bool refracts = RS(rdot)(v->gn, xp - v->p) * RS(rdot)(v->gn, xn - v->p) < RL(0.0);
+        rfloat a = RS(rdot)(v->gn, xp - v->p), b = RS(rdot)(v->gn, xn - v->p);
+        rfloat res = WALK_ROOT_ULPS * R_EPS * RS(rmax_abs)(v->p);
+        if (!(r_abs(a) > res) || !(r_abs(b) > res)) continue;
+        bool refracts = a * b < RL(0.0);
         if (refracts != (v->eta != RL(1.0))) return false;
     }
     return true;
