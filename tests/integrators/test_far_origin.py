@@ -8,7 +8,8 @@ under its small square light. Where float32 walks cannot resolve the casters, a 
 The tolerance comes from the per-seed spread: two seeds of the untranslated scene give the
 per-pixel variance (half the mean squared difference of the two images), hence the standard
 error of the difference of two image means; the translated scene, rendered with a third seed,
-must be within Z_MAX standard errors of the untranslated one, for the image and the caustic layer.
+must be within Z_MAX standard errors of the untranslated one, for the image, the caustic layer
+and the rest of the image.
 """
 
 import warnings
@@ -71,10 +72,13 @@ def check_far(name, method, offset, fp64=False):
     far = translate_scene(_scene(name), _direction(offset))
     img, cau, stats = _render(far, method, 13, fp64)
     z_img, z_cau = _z(img, img_a, img_b), _z(cau, cau_a, cau_b)
+    # The rest of the image (direct light and diffuse interreflection) is far less noisy than the
+    # caustic paths: its own test has the power to see a loss of light to offsets or shadow rays.
+    z_rest = _z(img - cau, img_a - cau_a, img_b - cau_b)
     fails = {k: v for k, v in stats.get("manifold", {}).get("failures", {}).items() if v}
     print(f"{name} {method} {offset:g}{' fp64' if fp64 else ''}: mean {img.mean():.5f} vs {img_a.mean():.5f} (z {z_img:+.2f}), "
-          f"caustic {cau.mean():.5f} vs {cau_a.mean():.5f} (z {z_cau:+.2f}), failures {fails}")
-    assert abs(z_img) < Z_MAX and abs(z_cau) < Z_MAX, (z_img, z_cau)
+          f"caustic {cau.mean():.5f} vs {cau_a.mean():.5f} (z {z_cau:+.2f}), rest z {z_rest:+.2f}, failures {fails}")
+    assert abs(z_img) < Z_MAX and abs(z_cau) < Z_MAX and abs(z_rest) < Z_MAX, (z_img, z_cau, z_rest)
     return stats
 
 

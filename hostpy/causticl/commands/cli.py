@@ -12,6 +12,7 @@ import json
 import math
 import signal
 import sys
+import warnings
 from pathlib import Path
 
 from causticl.commands import bench_devices, cluster_options, compare, sequence, warm
@@ -32,6 +33,7 @@ from causticl.rendering.checkpoint import checkpoint_path
 from causticl.scene import scenes
 from causticl.scene.checks import METHODS
 from causticl.scene.infer import describe_inference
+from causticl.scene.precision import float32_walk_warning
 
 # Modules that add subcommands of their own (module docstring).
 COMMAND_MODULES = (sequence, compare, bench_devices)
@@ -66,6 +68,11 @@ def cmd_render(args) -> int:
             print(line, file=sys.stderr)
     for w in scene.warnings:
         print(f"causticl: warning: {w}", file=sys.stderr)
+    walk_warning = float32_walk_warning(scene) if (args.method or scene.render.method) != "pt" and not args.fp64 else None
+    if walk_warning:
+        # Printed once here as a line of the CLI's own; the engine's Python warning is the API's.
+        print(f"causticl: warning: {walk_warning}", file=sys.stderr)
+        warnings.filterwarnings("ignore", message="float32 cannot resolve", category=RuntimeWarning)
     out = args.output or f"{scene.name}.exr"
     ckpt = checkpoint_path(out)
     if args.checkpoint is not None and not (args.checkpoint >= 0 and math.isfinite(args.checkpoint)):
