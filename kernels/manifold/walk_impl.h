@@ -35,6 +35,9 @@
 // ~1e-6 at most, below the threshold: the rule only fires where the threshold asks for more than
 // the positions resolve. Two ulps are rounding noise, so the rule needs twice that.
 #define WALK_RESOLUTION_ULPS RL(4.0)
+// Two first vertices this many ulps of their coordinates apart are one solution (twice
+// WALK_RESOLUTION_ULPS: each walk stops within it of the root); sms_core.h's SMS_ROOT_ULPS.
+#define WALK_ROOT_ULPS RL(8.0)
 
 typedef struct {
     rfloat3 p, gn, n, s, t;
@@ -280,6 +283,8 @@ inline int RS(vertex_constraint)(const RS(MVertex)* v, rfloat3 xp, rfloat3 dpp_d
                                  rfloat3 dpn_dv, bool halfvector, rfloat min_seg, rfloat2* C, rfloat4* A, rfloat4* B, rfloat4* N) {
     rfloat3 dp = xp - v->p, dq = xn - v->p;
     rfloat li = RS(rlen)(dp), lo = RS(rlen)(dq);
+    // Nor has a segment within two ulps of the vertex's coordinates (far from the origin).
+    min_seg = r_max(min_seg, RL(2.0) * R_EPS * RS(rmax_abs)(v->p));
     if (!(li > min_seg) || !(lo > min_seg)) return WALK_DEGENERATE;
     rfloat3 wi = dp / li, wo = dq / lo;
     rfloat3 dm_du, dm_dv;
@@ -448,13 +453,19 @@ typedef struct {
 } RS(WalkParams);
 
 // After convergence: a dielectric vertex must refract and a conductor reflect, judged with the
-// geometric normal (the half-vector form also converges to the wrong event type).
+// geometric normal (the half-vector form also converges to the wrong event type). A neighbour
+// within WALK_ROOT_ULPS ulps of the vertex's coordinates of its tangent plane is on neither side
+// as far as the positions tell (far from the origin a grazing segment's side is rounding), and
+// does not decide.
 inline bool RS(event_types_ok)(const RS(Chain)* ch, rfloat3 x0, rfloat3 xl) {
     for (int i = 0; i < ch->k; ++i) {
         const RS(MVertex)* v = &ch->v[i];
         rfloat3 xp = i == 0 ? x0 : ch->v[i - 1].p;
         rfloat3 xn = i == ch->k - 1 ? xl : ch->v[i + 1].p;
-        bool refracts = RS(rdot)(v->gn, xp - v->p) * RS(rdot)(v->gn, xn - v->p) < RL(0.0);
+        rfloat a = RS(rdot)(v->gn, xp - v->p), b = RS(rdot)(v->gn, xn - v->p);
+        rfloat res = WALK_ROOT_ULPS * R_EPS * RS(rmax_abs)(v->p);
+        if (!(r_abs(a) > res) || !(r_abs(b) > res)) continue;
+        bool refracts = a * b < RL(0.0);
         if (refracts != (v->eta != RL(1.0))) return false;
     }
     return true;
@@ -465,7 +476,7 @@ inline bool RS(step_below_resolution)(const RS(Chain)* ch, const rfloat2* dx) {
     for (int i = 0; i < ch->k; ++i) {
         const RS(MVertex)* v = &ch->v[i];
         rfloat3 step = v->dp_du * dx[i].x + v->dp_dv * dx[i].y;
-        rfloat coord = r_max(r_abs(v->p.x), r_max(r_abs(v->p.y), r_abs(v->p.z)));
+        rfloat coord = RS(rmax_abs)(v->p);
         if (!(RS(rlen)(step) <= WALK_RESOLUTION_ULPS * R_EPS * coord)) return false;
     }
     return true;
@@ -493,9 +504,17 @@ inline bool RS(step_within_threshold)(const RS(Chain)* ch, rfloat3 x0, const rfl
 inline bool RS(predicts_known)(const RS(Chain)* ch, rfloat3 x0, const rfloat2* dx, const RS(WalkParams)* wp) {
     if (wp->known_n == 0) return false;
     const RS(MVertex)* v0 = &ch->v[0];
-    vec3 d = v3_normalize(RS(r3_to_f3)(v0->p - (v0->dp_du * dx[0].x + v0->dp_dv * dx[0].y) - x0));
-    for (int j = 0; j < wp->known_n; ++j)
-        if (wp->known_k[j] == ch->k && m_abs(v3_dot(d, wp->known_dir[j]) - 1.0f) < wp->known_threshold) return true;
+    rfloat3 p = v0->p - (v0->dp_du * dx[0].x + v0->dp_dv * dx[0].y);
+    vec3 d = v3_normalize(RS(r3_to_f3)(p - x0));
+    // Within the resolution of the positions the prediction is the known solution too (the
+    // identity rule of the caller, sms_core.h: WALK_ROOT_ULPS ulps of the coordinates).
+    rfloat dist = RS(rlen)(p - x0);
+    rfloat coord = r_max(RS(rmax_abs)(p), RS(rmax_abs)(x0));
+    float res = dist > RL(0.0) ? (float)(WALK_ROOT_ULPS * R_EPS * coord / dist) : INF_F;
+    for (int j = 0; j < wp->known_n; ++j) {
+        vec3 e = wp->known_dir[j];
+        if (wp->known_k[j] == ch->k && (m_abs(v3_dot(d, e) - 1.0f) < wp->known_threshold || v3_len2(d - e) < res * res)) return true;
+    }
     return false;
 }
 
