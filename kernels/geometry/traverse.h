@@ -188,6 +188,10 @@ inline float analytic_leaf_test(const Geometry* g, int id, vec3 o, vec3 d, float
 // its own specialised copy.
 __attribute__((always_inline)) inline bool bvh_trace(const Geometry* g, vec3 o, vec3 d, float tmax, int skip_prim,
                                                      const bool any_hit, Hit* hit) {
+    // A ray with a NaN or infinite component misses. Its box tests would otherwise all pass (the
+    // min/max of the slab test drop NaN operands), empty child slots included, whose slot 0 is
+    // the root: the traversal would push the root again and again past the end of its stack.
+    if (!(v3_isfinite(o) && v3_isfinite(d)) || m_isnan(tmax)) return false;
     float ix = 1.0f / bvh_safe_dir(d.x), iy = 1.0f / bvh_safe_dir(d.y), iz = 1.0f / bvh_safe_dir(d.z);
     // Rows of the near and far planes per axis follow the direction's sign: no min/max per axis.
     int nx = ix < 0.0f, ny = iy < 0.0f, nz = iz < 0.0f;
@@ -214,6 +218,9 @@ __attribute__((always_inline)) inline bool bvh_trace(const Geometry* g, vec3 o, 
             bvh_vf tn = bvh_vmax(bvh_vmax(tnx, tny), bvh_vmax(tnz, (bvh_vf)(0.0f)));
             bvh_vf tf = bvh_vmin(bvh_vmin(bvh_vmin(tfx, tfy), tfz), (bvh_vf)(t_best)) * BVH_TFAR_SCALE;
             int bits = bvh_mask_bits(tn <= tf);
+            // The builder bounds the stack a finite ray needs (BVH_STACK_SIZE); this bound holds
+            // it whatever the ray: a node that could push past the end ends the query as a miss.
+            if (bits && sp > BVH_STACK_SIZE - BVH_WIDTH) return false;
             if (bits) {
                 __global const int* child = (__global const int*)(nd + BVH_CHILD_ROW);
                 int i0 = bvh_ctz(bits);

@@ -833,3 +833,27 @@ __kernel void k(__global const float4* p, __global const float4* n, __global con
         # Moved toward d's side, by 2^-20 of max|p| (up to float32 rounding of the sum).
         assert (np.sign(along) == side).all()
         assert np.allclose(np.abs(along), mag * 2.0**-20, rtol=0.25)
+
+
+def test_non_finite_rays_miss(cl_env):
+    """A ray with a NaN or infinite origin or direction, or a NaN tmax, misses in both queries.
+    NaN makes every box test pass, empty child slots (slot 0: the root) included, and the
+    traversal once pushed the root until it ran past its stack (a segfault of the renderer)."""
+    rng = np.random.default_rng(23)
+    tris, prims, geom, o, d = mixed_scene_and_rays(rng, n=64)
+    bad = [np.nan, np.inf, -np.inf]
+    o, d = o.copy(), d.copy()
+    tmax = np.full(len(o), np.inf, np.float32)
+    for i in range(len(o)):
+        kind = i % 4
+        if kind == 0:
+            o[i, i % 3] = bad[i % 3]
+        elif kind == 1:
+            d[i, i % 3] = bad[i % 3]
+        elif kind == 2:
+            d[i, :] = np.nan
+        else:
+            tmax[i] = np.nan
+    for any_hit in (False, True):
+        t, _, _, p = trace(cl_env, geom, o, d, tmax=tmax, any_hit=any_hit)
+        assert np.all(p == -1) and np.all(np.isinf(t))
