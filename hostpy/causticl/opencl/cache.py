@@ -2,6 +2,9 @@
 
 Entries are written atomically (temp file, then rename) and carry a checksum, so that two
 renders started at once on a fresh cache cannot corrupt it and a truncated entry is rebuilt.
+Builds hold a shared lock on a file beside the cache's folders (build_lock) while PoCL compiles
+into its folder, and clear() takes it exclusively: a `causticl cache clear` waits for the builds
+in progress instead of pulling PoCL's files from under them.
 """
 
 from __future__ import annotations
@@ -10,10 +13,20 @@ import hashlib
 import os
 import shutil
 import tempfile
+import time
+from contextlib import contextmanager
 from pathlib import Path
+
+try:
+    import fcntl
+except ImportError:  # not POSIX: no locking, the build's retry from source still applies
+    fcntl = None
 
 CACHE_ENV = "CAUSTICL_CACHE_DIR"
 _MAGIC = b"CAUSTICL-PROGRAM-1\n"
+LOCK_NAME = "build.lock"
+# How long clear() waits for builds in progress before it clears anyway.
+CLEAR_WAIT_S = 600.0
 
 
 def cache_root() -> Path:
@@ -117,9 +130,41 @@ def info() -> dict:
     }
 
 
+@contextmanager
+def build_lock(exclusive: bool = False, wait_s: float | None = None):
+    """A lock on the cache: shared for builds, exclusive for clear(). Without a writable cache
+    folder (or without fcntl) it locks nothing: the cache is best effort."""
+    f = None
+    try:
+        cache_root().mkdir(parents=True, exist_ok=True)
+        f = open(cache_root() / LOCK_NAME, "a+b")
+    except OSError:
+        f = None
+    try:
+        if f is not None and fcntl is not None:
+            mode = fcntl.LOCK_EX if exclusive else fcntl.LOCK_SH
+            if wait_s is None:
+                fcntl.flock(f, mode)
+            else:
+                deadline = time.monotonic() + wait_s
+                while True:
+                    try:
+                        fcntl.flock(f, mode | fcntl.LOCK_NB)
+                        break
+                    except OSError:
+                        if time.monotonic() > deadline:
+                            break
+                        time.sleep(0.1)
+        yield
+    finally:
+        if f is not None:
+            f.close()  # releases the lock
+
+
 def clear() -> int:
-    """Removes every cached program; returns the bytes freed."""
-    freed = info()["total_bytes"]
-    for d in (programs_dir(), pocl_dir()):
-        shutil.rmtree(d, ignore_errors=True)
+    """Removes every cached program once the builds in progress have ended; returns the bytes freed."""
+    with build_lock(exclusive=True, wait_s=CLEAR_WAIT_S):
+        freed = info()["total_bytes"]
+        for d in (programs_dir(), pocl_dir()):
+            shutil.rmtree(d, ignore_errors=True)
     return freed

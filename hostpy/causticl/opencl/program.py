@@ -7,6 +7,7 @@ or a header edit each yield a new entry and a stale binary is never loaded.
 
 from __future__ import annotations
 
+import os
 import re
 import time
 from dataclasses import dataclass
@@ -82,6 +83,40 @@ def build(
         [d.name, d.vendor, d.platform.name, d.platform.version, d.driver_version, d.version, " ".join(options), asm.source]
     )
     t0 = time.perf_counter()
+    with cache.build_lock():
+        program, cache_hit = _build_locked(context, device, key, asm.source, options, use_cache)
+    return BuiltProgram(program, device, key, asm.source, options, time.perf_counter() - t0, cache_hit, asm.files)
+
+
+def _build_from_source(context: cl.Context, device: Device, source: str, options: list[str]) -> cl.Program:
+    d = device.cl_device
+    try:
+        return cl.Program(context, source).build(options=options, devices=[d])
+    except cl.RuntimeError as exc:
+        if not _pocl_cache_vanished():
+            raise DeviceError(f"kernel build failed for {device.name}: {first_error(str(exc))}") from exc
+    # PoCL's cache folder was removed while it compiled into it (a `cache clear` by a process
+    # that does not lock): the source is fine, so build it once more into a new folder.
+    try:
+        return cl.Program(context, source).build(options=options, devices=[d])
+    except cl.RuntimeError as exc:
+        raise DeviceError(f"kernel build failed for {device.name}: {first_error(str(exc))}") from exc
+
+
+def _pocl_cache_vanished() -> bool:
+    """True (and the folder made again) when PoCL's cache folder no longer exists."""
+    folder = os.environ.get("POCL_CACHE_DIR")
+    if not folder or os.path.isdir(folder):
+        return False
+    try:
+        os.makedirs(folder, exist_ok=True)
+    except OSError:
+        pass
+    return True
+
+
+def _build_locked(context, device: Device, key: str, source: str, options: list[str], use_cache: bool):
+    d = device.cl_device
     binary = cache.load_binary(key) if use_cache else None
     program = None
     cache_hit = False
@@ -92,11 +127,7 @@ def build(
         except cl.Error:
             program = None  # a binary the driver no longer accepts: rebuild from source
     if program is None:
-        try:
-            program = cl.Program(context, asm.source).build(options=options, devices=[d])
-        except cl.RuntimeError as exc:
-            log = str(exc)  # pyopencl puts the build log into the message
-            raise DeviceError(f"kernel build failed for {device.name}: {first_error(log)}") from exc
+        program = _build_from_source(context, device, source, options)
         if use_cache:
             try:
                 bins = program.get_info(cl.program_info.BINARIES)
@@ -104,4 +135,4 @@ def build(
                     cache.store_binary(key, bytes(bins[0]))
             except cl.Error:
                 pass
-    return BuiltProgram(program, device, key, asm.source, options, time.perf_counter() - t0, cache_hit, asm.files)
+    return program, cache_hit
