@@ -17,3 +17,8 @@ class DeviceError(CausticlError):
     """No usable device, a kernel that does not build, or too little device memory. Exit 3."""
 
     exit_code = 3
+
+
+class InputWarning(UserWarning):
+    """Input that renders, but not as its author likely meant (a scene without any light's
+    power): the CLI prints it as one `causticl: warning:` line."""

@@ -121,6 +121,49 @@ def test_paths_outside_the_scene_folder(tmp_path):
     expect(r"b\.xml:3: mesh file '/.*m\.obj' lies outside", load_scene, p)
 
 
+def test_symlinks_out_of_the_scene_folder_are_refused(tmp_path):
+    """Issue 22, item 11: the check was lexical, so a link inside the folder was followed out of it."""
+    (tmp_path / "m.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    sub = tmp_path / "scenes"
+    sub.mkdir()
+    (sub / "link.obj").symlink_to(tmp_path / "m.obj")
+    (sub / "inside.obj").symlink_to(sub / "link.obj")  # a link that stays inside resolves outside too
+    (sub / "own.obj").write_text("v 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n")
+    (sub / "alias.obj").symlink_to("own.obj")
+    for name in ("link.obj", "inside.obj"):
+        p = xml(sub, f'{LIGHT}\n<shape type="obj"><string name="filename" value="{name}"/></shape>', f"{name}.xml")
+        expect(rf"{name}\.xml:3: mesh file '{name}' lies outside the scene's folder", load_scene, p)
+        assert len(load_scene(p, allow_outside_paths=True).shapes[0].faces) == 1
+    p = xml(sub, f'{LIGHT}\n<shape type="obj"><string name="filename" value="alias.obj"/></shape>', "alias.xml")
+    assert len(load_scene(p).shapes[0].faces) == 1
+
+
+def test_gltf_buffers_outside_its_folder_are_refused(tmp_path):
+    """Issue 22, item 12: the message of a glTF naming a file outside its folder is ours, one line,
+    without a trimesh flag to set."""
+    (tmp_path / "m.gltf").write_text('{"asset": {"version": "2.0"}, "buffers": [{"uri": "../secret.bin", "byteLength": 4}]}')
+    msg = expect(r"m\.gltf: its buffer '\.\./secret\.bin' lies outside the mesh's folder", load_scene, toml(tmp_path, '[[emitters]]\nkind = "point"\n[[shapes]]\nkind = "mesh"\nfilename = "m.gltf"\n'))
+    assert "trimesh" not in msg
+
+
+def test_infinite_scale_is_named_as_not_finite(tmp_path):
+    """Issue 22, item 12: an infinite scale was reported as "not affine"."""
+    text = '[[emitters]]\nkind = "point"\n[[shapes]]\nkind = "sphere"\ntransform = [{ scale = inf }]\n'
+    msg = expect(r"s\.toml: .*transform.*not finite", load_scene, toml(tmp_path, text))
+    assert "affine" not in msg
+    body = f'{LIGHT}\n<shape type="rectangle"><transform name="to_world"><scale value="inf"/></transform></shape>'
+    msg = expect(r"a\.xml:\d+: .*not (a )?finite", load_scene, xml(tmp_path, body))
+    assert "affine" not in msg
+
+
+def test_latin1_obj_loads(tmp_path):
+    """Issue 22, item 8: a valid OBJ with a Latin-1 comment failed on a missing charset_normalizer."""
+    (tmp_path / "l.obj").write_bytes("# caf\xe9 mod\xe8le\nv 0 0 0\nv 1 0 0\nv 0 1 0\nf 1 2 3\n".encode("latin-1"))
+    p = xml(tmp_path, f'{LIGHT}\n<shape type="obj"><string name="filename" value="l.obj"/></shape>')
+    s = load_scene(p)
+    assert len(s.shapes[0].faces) == 1 and np.allclose(s.shapes[0].vertices[1], [1, 0, 0])
+
+
 # ---------------------------------------------------------------------------------------------
 # Mesh content
 
@@ -167,9 +210,18 @@ def test_area_weighted_normals_when_the_file_has_none(tmp_path):
 # Scene content
 
 
-def test_scene_without_light(tmp_path):
-    expect(r"a\.xml: the scene has no light", load_scene, xml(tmp_path, '<shape type="sphere"/>'))
-    expect(r"s\.toml: the scene has no light", load_scene, toml(tmp_path, '[[shapes]]\nkind = "sphere"\n'))
+def test_scene_without_light_loads_with_the_light_warning(tmp_path):
+    """No emitter, or only emitters of zero power: the scene loads (it renders black), and
+    checks.light_warning gives both the same one line (issue 22, item 10)."""
+    from causticl.scene.checks import light_warning
+
+    for s in (load_scene(xml(tmp_path, '<shape type="sphere"/>')), load_scene(toml(tmp_path, '[[shapes]]\nkind = "sphere"\n'))):
+        assert light_warning(s, "w").startswith("w: the scene has no light")
+    dark = load_scene(toml(tmp_path, '[[shapes]]\nkind = "sphere"\n[[emitters]]\nkind = "point"\nintensity = 0\n', "d.toml"))
+    msg = light_warning(dark, "w")
+    assert msg.startswith("w: the scene has no light") and "zero power" in msg and "\n" not in msg
+    dark.emitters[0].intensity = np.array([0.0, 0.0, 1e-3])
+    assert light_warning(dark, "w") is None
 
 
 def test_negative_radius(tmp_path):
@@ -265,5 +317,5 @@ def test_area_light_on_a_missing_shape_is_refused():
 
     scene = load_scene(Path(__file__).resolve().parents[2] / "scenes" / "gold-ring.xml", width=8, height=6)
     scene.shapes = [s for s in scene.shapes if s.kind != "cylinder"]  # the light's shape index now dangles
-    with pytest.raises(InputError, match=r"emitter 0: area light attached to shape 2, but the scene has 2 shapes"):
+    with pytest.raises(InputError, match=r"emitter \S+: area light attached to shape 2, but the scene has 2 shapes"):
         render(scene, method="pt", spp=1, progress=False)

@@ -14,163 +14,37 @@ from __future__ import annotations
 
 import dataclasses
 import math
-import os
-from dataclasses import dataclass, field
-from pathlib import Path
 
 import numpy as np
 
 from causticl.errors import InputError
 from causticl.scene import model
-
-
-# Every rendering method, in the order the documentation and `--help` list them.
-METHODS = ("pt", "sms", "sms-unbiased", "mnee", "reuse")
-# The methods that solve specular chains with manifold walks (everything but the path tracer).
-SMS_METHODS = tuple(m for m in METHODS if m != "pt")
-
-# Films above this many pixels per side are refused: 16384 x 16384 float4 accumulation is already
-# 4 GiB; anything larger is a typo (or a hostile file), not a render.
-MAX_FILM_SIDE = 16384
-# Image files (textures, normal maps) above this many pixels per side are refused before their
-# pixels are read: 16384^2 RGB float is 3 GiB already.
-MAX_IMAGE_SIDE = MAX_FILM_SIDE
-# Samples per pixel: far beyond any render; keeps sample indices (pixel x spp) within the kernels'
-# 32-bit counters.
-MAX_SPP = 1 << 24
-# The kernels take these as 32-bit integers; anything larger would wrap or fail to convert.
-INT32_MAX = 2**31 - 1
-UINT32_MAX = 2**32 - 1
-# Bounces per path. Russian roulette ends all but a vanishing fraction of paths long before this
-# (Mitsuba's unbounded -1 becomes 64 here); a larger bound only turns a typo into a hang.
-MAX_PATH_DEPTH = 1024
-# Manifold-walk trials per shading point (biased SMS's M, reuse's M): the paper uses 1..32; more
-# than this is hours per frame, not a setting.
-MAX_TRIALS = 1 << 16
-# Newton iterations of one walk: the reference uses 20 and converges within about 10.
-MAX_NEWTON_ITERATIONS = 1000
-# Phase-1 samples per pixel of method reuse (the paper: 1 or 2); each sizes the request buffers.
-MAX_PHASE1_SPP = 1024
-# Reuse range side in pixels (the paper: 2..8); every pixel gathers size^2 pixels' records.
-MAX_REUSE_SIZE = 64
-# Emitted radiance, intensity or irradiance above this is refused: the paper's lights are 1e5,
-# and float32 path weights (emission x BSDF x geometry / density) need the remaining headroom.
-MAX_EMISSION = 1e20
-# Scene coordinates (vertices, centres, radii, light and camera positions) above this magnitude
-# are refused: the kernels work in float32, whose squared lengths overflow near 1.8e19, and
-# ray offsets scaled to such magnitudes leave no precision for the geometry anyway.
-MAX_COORDINATE = 1e15
-
-FOV_AXES = ("x", "y", "smaller", "larger", "diagonal")
-RFILTERS = ("box", "gaussian")
-CONSTRAINTS = ("angle", "halfvector")
-MISSING_TEXTURE_MODES = ("error", "gray")
-# What a missing colour texture becomes with missing_textures='gray'.
-MISSING_TEXTURE_GRAY = 0.5
-
-
-def one_line(text: str) -> str:
-    """`text` with newlines and other unprintable characters escaped: messages quote what a
-    file holds (keys, values, names), and an error message must stay one line."""
-    return "".join(c if c.isprintable() else repr(c)[1:-1] for c in text)
-
-
-@dataclass
-class LoadContext:
-    """Per-file state while parsing: the file (for messages), the folder relative paths start
-    from, the options that change how referenced files are treated, and collected warnings."""
-
-    file: Path
-    allow_outside_paths: bool = False
-    missing_textures: str = "error"
-    warnings: list[str] = field(default_factory=list)
-
-    @property
-    def base_dir(self) -> Path:
-        return self.file.parent
-
-    def where(self, line: int | None = None) -> str:
-        return f"{self.file}:{line}" if line else str(self.file)
-
-    def error(self, line: int | None, message: str) -> InputError:
-        return InputError(one_line(f"{self.where(line)}: {message}"))
-
-    def resolve(self, name: str, what: str, line: int | None) -> Path:
-        """A file the scene refers to, relative to the scene's folder. Paths that leave the
-        folder (absolute, or climbing out with ..) are refused unless allow_outside_paths: a
-        scene file from elsewhere should not make the renderer read arbitrary files."""
-        if not name:
-            raise self.error(line, f"{what}: empty file name")
-        p = Path(name).expanduser()
-        full = Path(os.path.normpath(p if p.is_absolute() else self.base_dir / p))
-        base = Path(os.path.normpath(self.base_dir.absolute()))
-        if not self.allow_outside_paths:
-            try:
-                Path(os.path.normpath(full.absolute())).relative_to(base)
-            except ValueError:
-                raise self.error(
-                    line, f"{what} '{name}' lies outside the scene's folder {base} (allow it with --allow-outside-paths, or allow_outside_paths=True in the API)"
-                ) from None
-        return full
-
-    def existing_file(self, name: str, what: str, line: int | None) -> Path:
-        full = self.resolve(name, what, line)
-        if not full.is_file():
-            raise self.error(line, f"{what} '{name}' not found (looked for {full})")
-        return full
-
-    def image_file(self, name: str, what: str, line: int | None) -> Path:
-        """An existing image file, its size within MAX_IMAGE_SIDE (see check_image)."""
-        full = self.existing_file(name, what, line)
-        self.check_image(full, name, what, line)
-        return full
-
-    def check_image(self, full: Path, name: str, what: str, line: int | None) -> None:
-        """Refuses an image whose header claims more than MAX_IMAGE_SIDE pixels per side, before
-        any pixel is read. A file without a readable header is left to the reader of its
-        pixels, which reports it when the scene is rendered."""
-        # OpenImageIO is a large native library: loaded only once a scene names an image.
-        import OpenImageIO as oiio
-
-        inp = oiio.ImageInput.open(str(full))
-        if inp is None:
-            oiio.geterror()  # clears OIIO's error state for the later reader
-            return
-        try:
-            spec = inp.spec()
-            w, h = int(spec.width), int(spec.height)
-        finally:
-            inp.close()
-        if min(w, h) < 1 or max(w, h) > MAX_IMAGE_SIDE:
-            raise self.error(line, f"{what} '{name}': {w}x{h} pixels, beyond the limit of {MAX_IMAGE_SIDE} pixels per side")
-
-    def texture_file(self, name: str, what: str, line: int | None) -> Path | None:
-        """Resolved path of a colour texture, or None when it is missing and missing textures
-        are replaced by gray (with a warning)."""
-        full = self.resolve(name, what, line)
-        if full.is_file():
-            self.check_image(full, name, what, line)
-            return full
-        if self.missing_textures == "gray":
-            self.warnings.append(
-                f"{self.where(line)}: {what} '{name}' not found: using constant gray {MISSING_TEXTURE_GRAY} (textures.missing=gray)"
-            )
-            return None
-        raise self.error(line, f"{what} '{name}' not found (looked for {full}; load with textures.missing=gray to use gray)")
-
-
-def role_flags(single: bool | None, multi: bool | None) -> tuple[bool | None, bool | None]:
-    """The model's (role, multi) pair from a file's caustic_*_single / caustic_*_multi flags: the
-    role (Shape.caster, Emitter.caustic) holds if either flag does, and `multi` is kept; both
-    None when the file gives neither (then causticl.scene.infer decides)."""
-    if single is None and multi is None:
-        return None, None
-    return bool(single) or bool(multi), multi
-
-
-def gray_texture() -> model.Texture:
-    return model.Texture(kind="constant", value=np.full(3, MISSING_TEXTURE_GRAY))
-
+from causticl.scene.context import LoadContext, gray_texture, role_flags  # noqa: F401  (the loaders' names)
+# The limits, also under this module's name: the loaders and the layers above import them from here.
+from causticl.scene.limits import (  # noqa: F401
+    METHODS,
+    SMS_METHODS,
+    MAX_FILM_SIDE,
+    MAX_IMAGE_SIDE,
+    MAX_IOR,
+    MAX_ROUGHNESS,
+    MAX_SPP,
+    INT32_MAX,
+    UINT32_MAX,
+    MAX_PATH_DEPTH,
+    MAX_TRIALS,
+    MAX_NEWTON_ITERATIONS,
+    MAX_PHASE1_SPP,
+    MAX_REUSE_SIZE,
+    MAX_EMISSION,
+    MAX_COORDINATE,
+    FOV_AXES,
+    RFILTERS,
+    CONSTRAINTS,
+    MISSING_TEXTURE_MODES,
+    MISSING_TEXTURE_GRAY,
+    one_line,
+)
 
 # ---------------------------------------------------------------------------------------------
 # Parameter values (`--set KEY=VALUE`, [render]/[sms]/... tables): types, ranges, choices
@@ -374,22 +248,302 @@ def check_magnitudes(scene: model.Scene, where: str) -> None:
             _check_magnitude(where, f"emitter {e.name or i} position", e.position)
 
 
-def validate_scene(scene: model.Scene, where: str) -> None:
-    if not scene.emitters:
-        raise InputError(f"{where}: the scene has no light (give a shape an area emitter, or add a point, directional or constant emitter)")
+# ---------------------------------------------------------------------------------------------
+# The model itself: types, shapes of arrays, finiteness, ranges and indices of every field, so
+# that a scene built or edited in Python is refused with the same one-line InputError as a file.
+
+SHAPE_KINDS = ("rectangle", "disk", "sphere", "cylinder", "mesh")
+MATERIAL_KINDS = ("diffuse", "conductor", "roughconductor", "dielectric", "roughdielectric")
+EMITTER_KINDS = ("area", "point", "directional", "constant")
+TEXTURE_KINDS = ("constant", "bitmap", "checker", "tiles")
+TEXTURE_FILTERS = ("bilinear", "nearest")
+DISTRIBUTIONS = ("beckmann", "ggx")
+ANIMATION_KINDS = ("rotate", "translate", "blur")
+ANIMATION_TARGETS = {"emitter": "emitters", "shape": "shapes", "normalmap": "materials"}
+
+
+def is_int(v) -> bool:
+    return isinstance(v, (int, np.integer)) and not isinstance(v, (bool, np.bool_))
+
+
+def is_real(v) -> bool:
+    return isinstance(v, (int, float, np.integer, np.floating)) and not isinstance(v, (bool, np.bool_))
+
+
+def _bad(where: str, what: str, v, need: str) -> InputError:
+    return InputError(one_line(f"{where}: {what} {_short(v)} must be {need}"))
+
+
+def _short(v) -> str:
+    text = repr(v)
+    return text if len(text) <= 60 else text[:57] + "..."
+
+
+def _real(where: str, what: str, v, ok, need: str) -> float:
+    if not is_real(v) or not ok(float(v)):
+        raise _bad(where, what, v, need)
+    return float(v)
+
+
+def _positive(where: str, what: str, v, limit: float = MAX_COORDINATE) -> float:
+    return _real(where, what, v, lambda f: 0.0 < f <= limit, f"a positive number up to {limit:g}")
+
+
+def _index(where: str, what: str, v, n: int, things: str, optional: bool = False) -> None:
+    if v is None and optional:
+        return
+    if not is_int(v) or not 0 <= v < n:
+        raise InputError(one_line(f"{where}: {what} {_short(v)}, which does not exist (the scene has {n} {things})"))
+
+
+def _choice(where: str, what: str, v, choices) -> None:
+    if not isinstance(v, str) or v not in choices:
+        raise _bad(where, what, v, f"one of {', '.join(choices)}")
+
+
+def _flag(where: str, what: str, v, optional: bool = True) -> None:
+    if not (isinstance(v, (bool, np.bool_)) or (optional and v is None)):
+        raise _bad(where, what, v, "true or false" + (" or None" if optional else ""))
+
+
+def _optional_str(where: str, what: str, v) -> None:
+    if v is not None and not isinstance(v, str):
+        raise _bad(where, what, v, "a file name or None")
+
+
+def _array(where: str, what: str, v, shape: tuple, *, integer: bool = False) -> np.ndarray:
+    """v as a float64 (or integer) array of `shape` (-1: any length), every value finite."""
+    try:
+        a = np.asarray(v)
+        if a.dtype == object or a.dtype.kind not in ("iuf" if not integer else "iu"):
+            raise TypeError
+        a = a.astype(np.int64 if integer else np.float64)
+    except (TypeError, ValueError, OverflowError):
+        raise _bad(where, what, v, "an array of " + ("integers" if integer else "numbers")) from None
+    if a.ndim != len(shape) or any(s not in (-1, n) for s, n in zip(shape, a.shape)):
+        dims = "x".join("N" if s == -1 else str(s) for s in shape)
+        raise InputError(one_line(f"{where}: {what} has the shape {a.shape}, expected {dims}"))
+    if not integer and not np.isfinite(a).all():
+        raise InputError(one_line(f"{where}: {what} has a value that is not finite"))
+    return a
+
+
+def _vec3(where: str, what: str, v) -> np.ndarray:
+    return _array(where, what, np.asarray(v).reshape(-1) if isinstance(v, np.ndarray) else v, (3,))
+
+
+def check_param_types(scene: model.Scene, where: str) -> None:
+    """The plain parameters (render, sms, reuse, camera) have their field's type."""
+    tests = {
+        "int": is_int,
+        "float": lambda x: is_real(x) and not math.isnan(x),
+        "bool": lambda x: isinstance(x, (bool, np.bool_)),
+        "str": lambda x: isinstance(x, str),
+    }
+    for section, attr in PARAM_SECTIONS.items():
+        obj = getattr(scene, attr)
+        want = getattr(model, type(obj).__name__, None)
+        if want is None or not isinstance(obj, want):
+            raise InputError(f"{where}: scene.{attr} is a {type(obj).__name__}, expected causticl.scene.model.{attr.capitalize()}")
+        for name, (typ, optional) in field_types(obj).items():
+            v = getattr(obj, name)
+            if not ((v is None and optional) or tests[typ](v)):
+                raise InputError(one_line(f"{where}: {section}.{name}={_short(v)}: expected {'none or ' if optional else ''}{TYPE_WORDS[typ]}"))
+
+
+def _pair(where: str, what: str, v) -> tuple[int, int]:
+    if not (isinstance(v, (tuple, list)) and len(v) == 2 and all(is_int(x) for x in v)):
+        raise _bad(where, what, v, "a pair of integers")
+    return int(v[0]), int(v[1])
+
+
+def check_camera(scene: model.Scene, where: str) -> None:
     cam = scene.camera
     check_film(where, cam.width, cam.height)
+    cam.crop_offset = _pair(where, "camera crop_offset", cam.crop_offset)
+    if cam.crop_size is not None:
+        cam.crop_size = _pair(where, "camera crop_size", cam.crop_size)
     check_crop(where, cam)
-    if cam.fov_axis not in FOV_AXES:
-        raise InputError(f"{where}: camera fov_axis '{cam.fov_axis}' must be one of {', '.join(FOV_AXES)}")
-    if not np.isfinite(cam.to_world).all() or abs(np.linalg.det(cam.to_world[:3, :3])) == 0.0:
+    _choice(where, "camera fov_axis", cam.fov_axis, FOV_AXES)
+    _real(where, "camera fov", cam.fov, lambda f: 0.0 < f < 180.0, "between 0 and 180 degrees")
+    m = _array(where, "camera to_world", cam.to_world, (4, 4))
+    if abs(np.linalg.det(m[:3, :3])) == 0.0:
         raise InputError(f"{where}: camera to_world is singular or not finite")
+    if not cam.near_clip < cam.far_clip:
+        raise InputError(f"{where}: camera near_clip {cam.near_clip!r} must be below far_clip {cam.far_clip!r}")
+
+
+def _check_texture(where: str, label: str, t) -> None:
+    if not isinstance(t, model.Texture):
+        raise _bad(where, label, t, "a causticl.scene.model.Texture")
+    _choice(where, f"{label} kind", t.kind, TEXTURE_KINDS)
+    _optional_str(where, f"{label} filename", t.filename)
+    for name in ("value", "color0", "color1"):
+        setattr(t, name, _vec3(where, f"{label} {name}", getattr(t, name)))
+    _array(where, f"{label} uv_transform", t.uv_transform, (2, 3))
+    _choice(where, f"{label} filter", t.filter, TEXTURE_FILTERS)
+    _flag(where, f"{label} raw", t.raw, optional=False)
+    if t.kind == "tiles":
+        _positive(where, f"{label} tiles", t.tiles)
+        _real(where, f"{label} grout", t.grout, lambda f: 0.0 <= f < 1.0, "within 0..1 (a fraction of a tile)")
+    if t.kind == "bitmap":
+        if t.data is None and not isinstance(t.filename, str):
+            raise InputError(f"{where}: {label} is a bitmap without data or a file name")
+        if t.data is not None:
+            _array(where, f"{label} data", t.data, (-1, -1, 3))
+
+
+def _check_normalmap(where: str, label: str, nm) -> None:
+    if not isinstance(nm, model.NormalMap):
+        raise _bad(where, label, nm, "a causticl.scene.model.NormalMap or None")
+    _positive(where, f"{label} tiles", nm.tiles)
+    _optional_str(where, f"{label} filename", nm.filename)
+    if nm.procedural is not None and not isinstance(nm.procedural, dict):
+        raise _bad(where, f"{label} procedural", nm.procedural, "a recipe (dict) or None")
+    _flag(where, f"{label} use_slopes", nm.use_slopes, optional=False)
+    if nm.data is None and not isinstance(nm.filename, str) and not isinstance(nm.procedural, dict):
+        raise InputError(f"{where}: {label} has no data, file name or procedural recipe")
+    if nm.data is not None:
+        _array(where, f"{label} data", nm.data, (-1, -1, 3))
+
+
+def check_material_fields(m, where: str, label: str) -> None:
+    if not isinstance(m, model.Material):
+        raise _bad(where, label, m, "a causticl.scene.model.Material")
+    _choice(where, f"{label} kind", m.kind, MATERIAL_KINDS)
+    _check_texture(where, f"{label} reflectance", m.reflectance)
+    for name in ("specular_reflectance", "specular_transmittance", "eta", "k"):
+        setattr(m, name, _vec3(where, f"{label} {name}", getattr(m, name)))
+    if m.is_conductor and not ((m.eta >= 0.0).all() and (m.k >= 0.0).all() and (m.eta + m.k > 0.0).all()):
+        raise InputError(one_line(f"{where}: {label} eta {m.eta.tolist()} and k {m.k.tolist()} must be non-negative and not both zero"))
+    for name in ("int_ior", "ext_ior"):
+        _positive(where, f"{label} {name}", getattr(m, name), MAX_IOR)
+    for name in ("alpha_u", "alpha_v"):
+        _positive(where, f"{label} {name}", getattr(m, name), MAX_ROUGHNESS)
+    _choice(where, f"{label} distribution", m.distribution, DISTRIBUTIONS)
+    _flag(where, f"{label} sample_visible", m.sample_visible, optional=False)
+    _flag(where, f"{label} twosided", m.twosided, optional=False)
+    if m.normalmap is not None:
+        _check_normalmap(where, f"{label} normalmap", m.normalmap)
+
+
+def _check_mesh(where: str, label: str, s) -> None:
+    v = _array(where, f"{label} vertices", s.vertices, (-1, 3))
+    f = _array(where, f"{label} faces", s.faces, (-1, 3), integer=True)
+    if len(f) == 0:
+        raise InputError(f"{where}: {label}: the mesh has no faces")
+    if f.min() < 0 or f.max() >= len(v):
+        raise InputError(f"{where}: {label}: a face refers to a vertex index outside 0..{len(v) - 1}")
+    if s.normals is not None:
+        _array(where, f"{label} normals", s.normals, (len(v), 3))
+    if s.uvs is not None:
+        _array(where, f"{label} uvs", s.uvs, (len(v), 2))
+
+
+def check_shape_fields(scene: model.Scene, i: int, s, where: str) -> None:
+    label = f"shape {i}"
+    if not isinstance(s, model.Shape):
+        raise _bad(where, label, s, "a causticl.scene.model.Shape")
+    label = f"shape {s.name or i}"
+    _choice(where, f"{label} kind", s.kind, SHAPE_KINDS)
+    _optional_str(where, f"{label} filename", s.filename)
+    _index(where, f"{label} refers to material", s.material, len(scene.materials), "materials")
+    _index(where, f"{label} refers to emitter", s.emitter, len(scene.emitters), "emitters", optional=True)
+    for name in ("flip_normals", "face_normals", "flip_tex_coords"):
+        _flag(where, f"{label} {name}", getattr(s, name), optional=False)
+    for name in ("caster", "caster_multi", "bouncer", "receiver"):
+        _flag(where, f"{label} {name}", getattr(s, name))
+    m = _array(where, f"{label} to_world", s.to_world, (4, 4))
+    if s.kind in ("rectangle", "disk") and abs(np.linalg.det(m[:3, :3])) == 0.0:
+        raise InputError(f"{where}: {label} to_world is singular (a flat shape needs an invertible transform for its normal)")
+    if s.kind == "sphere":
+        s.center = _vec3(where, f"{label} center", s.center)
+        _positive(where, f"{label} radius", s.radius)
+    elif s.kind == "cylinder":
+        s.p0, s.p1 = _vec3(where, f"{label} p0", s.p0), _vec3(where, f"{label} p1", s.p1)
+        _positive(where, f"{label} radius", s.radius)
+        if not np.linalg.norm(s.p1 - s.p0) > 0.0:
+            raise InputError(f"{where}: {label}: p0 and p1 coincide (a cylinder needs an axis)")
+    elif s.kind == "mesh":
+        _check_mesh(where, label, s)
+
+
+def check_emitter_fields(scene: model.Scene, i: int, e, where: str) -> None:
+    label = f"emitter {i}"
+    if not isinstance(e, model.Emitter):
+        raise _bad(where, label, e, "a causticl.scene.model.Emitter")
+    label = f"emitter {e.name or i}"
+    _choice(where, f"{label} kind", e.kind, EMITTER_KINDS)
+    for name in ("radiance", "intensity", "irradiance", "position", "direction"):
+        setattr(e, name, _vec3(where, f"{label} {name}", getattr(e, name)))
+    if e.kind == "area" and not (is_int(e.shape) and 0 <= e.shape < len(scene.shapes)):
+        raise InputError(one_line(f"{where}: {label}: area light attached to shape {_short(e.shape)}, but the scene has {len(scene.shapes)} shapes"))
+    if e.kind == "directional" and not np.linalg.norm(e.direction) > 0.0:
+        raise InputError(f"{where}: {label} direction is zero")
+    _flag(where, f"{label} caustic", e.caustic)
+    _flag(where, f"{label} caustic_multi", e.caustic_multi)
+
+
+def check_animation(scene: model.Scene, where: str) -> None:
+    for k in scene.animation:
+        if not isinstance(k, model.AnimationKey):
+            raise _bad(where, "animation key", k, "a causticl.scene.model.AnimationKey")
+        _choice(where, "animation kind", k.kind, ANIMATION_KINDS)
+        kind, _, idx = k.target.partition(":") if isinstance(k.target, str) else ("", "", "")
+        things = ANIMATION_TARGETS.get(kind)
+        if things is None or not idx.isdigit() or int(idx) >= len(getattr(scene, things)):
+            raise _bad(where, "animation target", k.target, f"emitter:I, shape:I or normalmap:I naming one of the scene's {things or 'items'}")
+        for name in ("degrees_per_frame", "blur_per_frame", "blur_start"):
+            _real(where, f"animation {name}", getattr(k, name), math.isfinite, "a finite number")
+        for name in ("axis", "center", "offset_per_frame"):
+            if getattr(k, name) is not None:
+                _vec3(where, f"animation {name}", getattr(k, name))
+
+
+def check_model(scene: model.Scene, where: str) -> None:
+    """Every field of the model: its type, the shape of its arrays, finite values, indices."""
+    for attr in ("shapes", "materials", "emitters", "animation"):
+        if not isinstance(getattr(scene, attr), list):
+            raise _bad(where, f"scene.{attr}", getattr(scene, attr), "a list")
+    check_param_types(scene, where)
+    check_camera(scene, where)
+    for i, m in enumerate(scene.materials):
+        check_material_fields(m, where, f"material {getattr(m, 'name', '') or i}")
     for i, s in enumerate(scene.shapes):
-        if not 0 <= s.material < len(scene.materials):
-            raise InputError(f"{where}: shape {s.name or i} refers to material {s.material}, which does not exist")
+        check_shape_fields(scene, i, s, where)
+    for i, e in enumerate(scene.emitters):
+        check_emitter_fields(scene, i, e, where)
+    check_animation(scene, where)
+
+
+def emitter_power(e: model.Emitter) -> float:
+    value = {"point": e.intensity, "directional": e.irradiance}.get(e.kind, e.radiance)
+    return float(np.max(np.asarray(value, dtype=np.float64)))
+
+
+def light_warning(scene: model.Scene, where: str) -> str | None:
+    """The one-line warning of a scene that cannot light anything: no emitter, or none with
+    power above zero. The image is black; it is rendered, as the scene asks."""
+    if any(emitter_power(e) > 0.0 for e in scene.emitters):
+        return None
+    what = "no light" if not scene.emitters else f"no light with power above zero ({len(scene.emitters)} emitters, all of zero power)"
+    return f"{where}: the scene has {what}: the image will be black (give a shape an area emitter, or add a point, directional or constant emitter, with radiance above zero)"
+
+
+def validate_scene(scene: model.Scene, where: str) -> None:
+    """The validation the loaders and the Python API (causticl.render, open_session) share."""
+    if not isinstance(scene, model.Scene):
+        raise InputError(one_line(f"{where}: expected a causticl Scene (from causticl.load_scene), got {type(scene).__name__} {_short(scene)}"))
+    check_model(scene, where)
     check_magnitudes(scene, where)
     check_colors(scene, where)
     try:
         check_params(scene)
     except InputError as e:
         raise InputError(f"{where}: {e}") from None
+
+
+def where_of(scene) -> str:
+    """How messages name a scene handed to the API: its file, else its name."""
+    path = getattr(scene, "path", None)
+    return str(path) if path else f"scene '{getattr(scene, 'name', '?')}'"

@@ -8,6 +8,10 @@ normals through its inverse transpose, as Mitsuba does.
 
 from __future__ import annotations
 
+import io
+import json
+import os
+import urllib.parse
 import warnings as _pywarnings
 from dataclasses import dataclass
 from pathlib import Path
@@ -66,6 +70,26 @@ def _check_ply_header(path: Path, label: str) -> None:
                 raise InputError(f"{label}: PLY header claims {n} '{parts[1]}' elements, beyond the limit of {MAX_MESH_ELEMENTS} per mesh")
 
 
+def _check_gltf_uris(path: Path, label: str) -> None:
+    """A .gltf names its buffers and images by URI: each must be embedded (data:) or a file
+    beside it, in its folder, links resolved."""
+    try:
+        doc = json.loads(path.read_text(encoding="utf-8", errors="replace"))
+    except (OSError, ValueError):
+        return  # not JSON: trimesh reports it
+    if not isinstance(doc, dict):
+        return
+    base = os.path.realpath(path.parent)
+    for kind in ("buffers", "images"):
+        for item in doc.get(kind) or []:
+            uri = item.get("uri") if isinstance(item, dict) else None
+            if not isinstance(uri, str) or uri.startswith("data:"):
+                continue
+            real = os.path.realpath(os.path.join(base, urllib.parse.unquote(uri)))
+            if "://" in uri or os.path.commonpath([base, real]) != base:
+                raise InputError(f"{label}: its {kind[:-1]} '{uri}' lies outside the mesh's folder (a glTF's buffers and images must be embedded or beside it)")
+
+
 def _read_trimesh(path: Path, label: str):
     import trimesh
 
@@ -78,7 +102,19 @@ def _read_trimesh(path: Path, label: str):
             # image files a mesh names are never opened (nor decoded, nor size-bombed); their uvs
             # are kept. (glTF keeps its uvs only with its materials.)
             skip = {"skip_materials": True} if path.suffix.lower() in (".obj", ".ply") else {}
-            loaded = trimesh.load(str(path), process=False, maintain_order=True, **skip)
+            if path.suffix.lower() == ".obj":
+                # OBJ is text of no declared encoding: UTF-8, else Latin-1 (which decodes any
+                # byte), so a comment or name in another encoding does not stop the load.
+                data = path.read_bytes()
+                try:
+                    text = data.decode("utf-8")
+                except UnicodeDecodeError:
+                    text = data.decode("latin-1")
+                loaded = trimesh.load(io.BytesIO(text.encode("utf-8")), file_type="obj", process=False, maintain_order=True, **skip)
+            else:
+                if path.suffix.lower() == ".gltf":
+                    _check_gltf_uris(path, label)
+                loaded = trimesh.load(str(path), process=False, maintain_order=True, **skip)
     except Exception as e:  # trimesh raises many types for malformed files
         detail = " ".join(str(e).split())  # messages stay one line
         raise InputError(f"{label}: cannot read mesh file: {type(e).__name__}: {detail}") from None

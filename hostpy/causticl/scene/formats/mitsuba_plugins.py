@@ -236,6 +236,8 @@ class SceneBuilder:
         m = p.transform("to_world")
         to_world = np.eye(4) if m is None else m
         where_tw = p.line_of("to_world")
+        if not np.isfinite(to_world).all():
+            raise self.ctx.error(where_tw, f"{node.desc()} to_world has a value that is not finite (a scale, rotation or translation of inf or NaN)")
         if not tf.is_affine(to_world):
             raise self.ctx.error(where_tw, f"{node.desc()} to_world must be affine (last row 0 0 0 1)")
         shape = model.Shape(kind=kind, name=name, source=self.ctx.where(node.line))

@@ -160,6 +160,8 @@ def transform_of(t: Table, key: str, *, uv: bool = False) -> np.ndarray | None:
         except ValueError as e:
             raise op.err(name, str(e)) from None
         op.finish()
+    if not np.isfinite(m).all():
+        raise t.err(key, "the transform has a value that is not finite (a scale, rotation or translation of inf or NaN)")
     if not tf.is_affine(m):
         raise t.err(key, "the transform is not affine (last row must be 0 0 0 1)")
     return m
