@@ -9,6 +9,10 @@ from pathlib import Path
 import numpy as np
 
 from causticl.errors import InputError
+from causticl.paths import new_file_mode
+
+# The image formats write_image writes: linear float EXR, tone-mapped previews.
+IMAGE_SUFFIXES = (".exr", ".png", ".jpg", ".jpeg")
 
 
 def srgb_encode(x: np.ndarray) -> np.ndarray:
@@ -58,12 +62,17 @@ def write_image(path, image: np.ndarray, metadata: dict | None = None, exposure:
     if out is None or not out.open(tmp, spec):
         os.unlink(tmp)
         raise InputError(f"cannot write image {path}: {oiio.geterror()}")
-    ok = out.write_image(pixels)
-    out.close()
-    if not ok:
-        os.unlink(tmp)
-        raise InputError(f"cannot write image {path}: {oiio.geterror()}")
-    os.replace(tmp, path)
+    try:
+        ok = out.write_image(pixels)
+        out.close()
+        if not ok:
+            raise InputError(f"cannot write image {path}: {oiio.geterror()}")
+        os.chmod(tmp, new_file_mode())
+        os.replace(tmp, path)
+    except BaseException:  # a failed rename (path is a folder), Ctrl-C: no temp file is left
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
 
 
 def read_image(path, layer: str | None = None) -> np.ndarray:

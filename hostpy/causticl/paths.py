@@ -12,3 +12,13 @@ def package_data_dir(name: str) -> Path:
         if cand.is_dir():
             return cand
     raise FileNotFoundError(f"causticl installation is missing its '{name}' folder")
+
+
+def new_file_mode() -> int:
+    """The mode a newly created file gets under the process's umask (0o666 & ~umask): outputs
+    are written to a temp file first (which mkstemp makes 0600), then given this mode."""
+    import os
+
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return 0o666 & ~mask

@@ -10,6 +10,7 @@ import numpy as np
 import pytest
 
 from causticl.commands import cli
+from causticl.errors import InputError
 from causticl.commands.compare import ERROR_CLIP_QUANTILE, INSET_FRACTION, MIN_INSET, choose_inset, trimmed_rmse
 from causticl.imageio import read_image, write_image
 from causticl.rendering.engine import render
@@ -108,6 +109,34 @@ def test_reference_of_another_size_is_exit_2(reference, tmp_path, capsys):
     assert rc == 2
     assert len(err) == 1 and err[0].startswith("causticl: error:") and f"{W}x{H}" in err[0], err
     assert not (tmp_path / "o" / "results.json").exists()
+
+
+def test_compare_without_a_size_renders_at_the_references(reference, tmp_path):
+    """Issue 22, item 13: a reference whose size differs from the scene's default was refused."""
+    small = tmp_path / "small.exr"
+    write_image(small, read_image(reference)[: H // 2, : W // 2])
+    out = tmp_path / "o"
+    assert cli.main(["compare", "gold-ring", "--reference", str(small), "--time", "0.2", "--methods", "pt", "--out", str(out), "--quiet"]) == 0
+    res = json.loads((out / "results.json").read_text())
+    assert (res["width"], res["height"]) == (W // 2, H // 2)
+
+
+def test_reference_must_be_a_finite_exr(reference, tmp_path):
+    """Issue 22, item 12: a PNG or an all-NaN EXR was accepted (then rmse: nan), and the size
+    message did not name the file."""
+    scene = load_scene("gold-ring", width=W, height=H)
+    png = tmp_path / "r.png"
+    write_image(png, read_image(reference))
+    with pytest.raises(InputError, match=r"--reference .*r\.png: a reference must be a linear EXR"):
+        render(scene, method="pt", spp=1, reference=png, progress=False)
+    nan = tmp_path / "nan.exr"
+    write_image(nan, np.full((H, W, 3), np.nan, np.float32))
+    with pytest.raises(InputError, match=rf"--reference .*nan\.exr: {W * H} of its {W * H} pixels are not finite"):
+        render(scene, method="pt", spp=1, reference=nan, progress=False)
+    small = tmp_path / "small.exr"
+    write_image(small, read_image(reference)[: H // 2, : W // 2])
+    with pytest.raises(InputError, match=r"--reference .*small\.exr: image is"):
+        render(scene, method="pt", spp=1, reference=small, progress=False)
 
 
 def test_missing_reference_is_exit_2(tmp_path, capsys):

@@ -67,3 +67,16 @@ def test_a_device_failing_mid_render_hands_its_tiles_over():
     assert r.stats["nonfinite_samples"] == 0 and np.all(np.isfinite(r.image))
     # Every pixel still got all its samples: the film's per-pixel counts are full.
     assert np.all(r.film.count == 4)
+
+
+def test_a_resumed_split_render_keeps_every_devices_counters(tmp_path):
+    """Issue 22, item 13: a multi-device checkpoint held the first session's counters only, so
+    the stats of a resumed render lost the other devices' walks."""
+    sc = load_scene(REPO / "scenes" / "gold-ring.xml", width=24, height=18)
+    ck = tmp_path / "c.ckpt.npz"
+    direct = engine.render(sc, method="sms", spp=4, device="cpu", split_devices=2, progress=False)
+    engine.render(sc, method="sms", spp=2, device="cpu", split_devices=2, progress=False, checkpoint=(ck, 0.0))
+    resumed = engine.render(sc, method="sms", spp=4, device="cpu", split_devices=2, progress=False, resume=ck)
+    assert np.array_equal(resumed.image, direct.image)
+    assert resumed.stats["manifold"]["walks"] == direct.stats["manifold"]["walks"] > 0
+    assert resumed.stats["manifold"]["successes"] == direct.stats["manifold"]["successes"]

@@ -257,7 +257,6 @@ BAD_INPUTS = {
                      ["s.toml", "shapes[0].filename", "meshes/none.obj", "not found"]),
     "malformed-toml": ("[camera\nfov = 3\n", {}, ["s.toml", "TOML syntax error", "line 1"]),
     "nan-vertex": (None, {"m.obj": "v 0 0 0\nv nan 0 0\nv 0 1 0\nf 1 2 3\n"}, ["s.toml", "shapes[0].filename", "m.obj", "vertex 1 is not finite"]),
-    "no-light": (CAMERA_TOML + '[[shapes]]\nkind = "sphere"\n', {}, ["s.toml", "the scene has no light"]),
     "unknown-key": (CAMERA_TOML + LIGHT_TOML + '[[shapes]]\nkind = "sphere"\nradious = 2\n', {}, ["s.toml", "shapes[0].radious", "unknown key"]),
 }
 
@@ -270,6 +269,18 @@ def test_bad_input_exit_status_2(tmp_path, case):
     p = mesh_scene(tmp_path, next(iter(files))) if text is None else write(tmp_path / "s.toml", text)
     assert_refused(cli("render", p, "--quiet", "-o", tmp_path / "o.exr"), *needles)
     assert not (tmp_path / "o.exr").exists()
+
+
+@pytest.mark.parametrize("lights", ["", LIGHT_TOML.replace("intensity = 10", "intensity = 0"), LIGHT_TOML.replace("intensity = 10", "intensity = 0") * 2])
+def test_scene_without_light_power_renders_with_one_warning(tmp_path, lights):
+    """No emitter, or emitters of zero power only: the same one-line warning, once, and a black
+    image (issue 22, item 10: zero-power lights rendered black without a word)."""
+    p = write(tmp_path / "s.toml", CAMERA_TOML + lights + '[[shapes]]\nkind = "sphere"\n')
+    proc = cli("render", p, "--quiet", "--spp", "1", "-o", tmp_path / "o.exr")
+    assert proc.returncode == 0, proc.stderr
+    warnings = [ln for ln in proc.stderr.splitlines() if "causticl: warning:" in ln]
+    assert len(warnings) == 1 and "s.toml: the scene has no light" in warnings[0], proc.stderr
+    assert np.all(read_image(tmp_path / "o.exr") == 0.0)
 
 
 def test_malformed_xml_exit_status_2(tmp_path):

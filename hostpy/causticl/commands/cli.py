@@ -12,19 +12,20 @@ import json
 import math
 import signal
 import sys
+import warnings
 from pathlib import Path
 
-from causticl.commands import bench_devices, compare, sequence, warm
+from causticl.commands import bench_devices, compare, outputs, sequence, warm
 from causticl.commands.common import (
     EXIT_DEVICE,
+    EXIT_INPUT,
     EXIT_INTERRUPTED,
     EXIT_OK,
     add_allow_outside_paths,
     load_scene_from_args,
     write_json,
 )
-from causticl.errors import CausticlError, InputError
-from causticl.imageio import write_image
+from causticl.errors import CausticlError, InputError, InputWarning
 from causticl.opencl import cache
 from causticl.opencl.device import list_devices
 from causticl.rendering import engine
@@ -59,19 +60,66 @@ def cmd_scenes(args) -> int:
     return EXIT_OK
 
 
+def _check_render_args(args, out: Path, ckpt: Path) -> None:
+    """The options a render cannot honour, and its outputs, refused before anything is built."""
+    for name in ("width", "height"):
+        v = getattr(args, name)
+        if v is not None and v < 1:
+            raise InputError(f"--{name} {v}: expected a number of pixels, 1 or more")
+    if args.split_devices is not None and args.split_devices < 1:
+        raise InputError(f"--split-devices {args.split_devices}: expected a number of sub-devices, 1 or more")
+    if args.device is not None and not args.device.replace(",", "").strip():
+        raise InputError(f"--device {args.device!r}: names no device (give cpu, gpu, P:D, part of a name, a comma list, or all)")
+    if args.checkpoint is not None and not (args.checkpoint >= 0 and math.isfinite(args.checkpoint)):
+        raise InputError(f"--checkpoint {args.checkpoint}: expected a number of seconds, 0 or more (0: after every pass)")
+    if args.resume and not ckpt.exists():
+        raise InputError(f"--resume: no checkpoint {ckpt} (render with --checkpoint SECONDS first)")
+    outputs.check_image_output(out)
+    if args.caustics and out.suffix.lower() != ".exr":
+        outputs.check_writable(caustics_path(out), "--caustics")
+    if args.stats:
+        outputs.check_writable(args.stats, "--stats")
+    if args.checkpoint is not None:
+        outputs.check_writable(ckpt, "--checkpoint")
+
+
+def caustics_path(out: Path) -> Path:
+    return out.with_name(out.stem + "_caustics" + out.suffix)
+
+
+def _write_results(args, out: Path, result) -> bool:
+    """The image, its caustics layer and the stats; False when one of them could not be written
+    (the image then saved under a fallback name, see commands.outputs)."""
+    log = lambda msg: print(msg, file=sys.stderr)  # noqa: E731
+    meta = {k: result.stats[k] for k in ("method", "spp", "time_s", "seed", "version", "scene")}
+    meta["device"] = result.stats["device"]["name"]
+    layers = {"caustics": result.caustic} if result.caustic is not None else None
+    ok = outputs.save_image(out, result.image, metadata=meta, exposure=args.exposure, layers=layers, log=log)
+    if result.caustic is not None and out.suffix.lower() != ".exr":
+        ok = outputs.save_image(caustics_path(out), result.caustic, metadata=meta, exposure=args.exposure, layers=None, log=log) and ok
+    if args.stats:
+        try:
+            write_json(args.stats, result.stats)
+        except OSError as e:
+            log(f"causticl: error: cannot write the stats {args.stats}: {e.strerror or e}")
+            ok = False
+    return ok
+
+
 def cmd_render(args) -> int:
+    out = Path(args.output) if args.output else None
+    if out is not None:
+        _check_render_args(args, out, checkpoint_path(out))
     scene = load_scene_from_args(args)
+    if out is None:
+        out = Path(f"{scene.name}.exr")
+        _check_render_args(args, out, checkpoint_path(out))
+    ckpt = checkpoint_path(out)
     if args.verbose:
         for line in describe_inference(scene):
             print(line, file=sys.stderr)
     for w in scene.warnings:
         print(f"causticl: warning: {w}", file=sys.stderr)
-    out = args.output or f"{scene.name}.exr"
-    ckpt = checkpoint_path(out)
-    if args.checkpoint is not None and not (args.checkpoint >= 0 and math.isfinite(args.checkpoint)):
-        raise InputError(f"--checkpoint {args.checkpoint}: expected a number of seconds, 0 or more (0: after every pass)")
-    if args.resume and not ckpt.exists():
-        raise InputError(f"--resume: no checkpoint {ckpt} (render with --checkpoint SECONDS first)")
     result = engine.render(
         scene,
         method=args.method,
@@ -88,24 +136,26 @@ def cmd_render(args) -> int:
         resume=ckpt if args.resume else None,
         split_devices=args.split_devices,
     )
-    meta = {k: result.stats[k] for k in ("method", "spp", "time_s", "seed", "version", "scene")}
-    meta["device"] = result.stats["device"]["name"]
-    layers = {"caustics": result.caustic} if result.caustic is not None else None
-    write_image(out, result.image, metadata=meta, exposure=args.exposure, layers=layers if out.endswith(".exr") else None)
-    if result.caustic is not None and not out.endswith(".exr"):
-        stem = Path(out)
-        write_image(stem.with_name(stem.stem + "_caustics" + stem.suffix), result.caustic, exposure=args.exposure)
-    if args.stats:
-        write_json(args.stats, result.stats)
-    if (args.checkpoint is not None or args.resume) and not result.interrupted and ckpt.exists():
+    try:
+        written = _write_results(args, out, result)
+    except Exception as exc:  # after an interruption, whatever else fails, the status says so
+        if not result.interrupted:
+            raise
+        print(f"causticl: error: {type(exc).__name__}: {exc}", file=sys.stderr)
+        written = False
+    if written and (args.checkpoint is not None or args.resume) and not result.interrupted and ckpt.exists():
         ckpt.unlink()  # the finished image supersedes it
     if not args.quiet:
         s = result.stats
         msg = f"{out}: {s['width']}x{s['height']}, {s['spp']} spp, {s['time_s']:.2f} s render, {s['build_s']:.2f} s build"
         if "error" in s:
             msg += f", RMSE {s['error']['rmse']:.5g}"
+        if result.interrupted:
+            msg += ", interrupted"
         print(msg, file=sys.stderr)
-    return EXIT_INTERRUPTED if result.interrupted else EXIT_OK
+    if result.interrupted:
+        return EXIT_INTERRUPTED
+    return EXIT_OK if written else EXIT_INPUT
 
 
 def cmd_cache(args) -> int:
@@ -191,10 +241,24 @@ def _interrupt_on_sigterm() -> None:
         pass
 
 
+def _print_input_warnings() -> None:
+    """InputWarnings (causticl.errors) as one `causticl: warning:` line each, as scene warnings."""
+    shown = warnings.showwarning
+
+    def show(message, category, filename, lineno, file=None, line=None):
+        if issubclass(category, InputWarning):
+            print(f"causticl: warning: {message}", file=sys.stderr)
+        else:
+            shown(message, category, filename, lineno, file, line)
+
+    warnings.showwarning = show
+
+
 def main(argv: list[str] | None = None) -> int:
     parser = build_parser()
     args = parser.parse_args(argv)
     _interrupt_on_sigterm()
+    _print_input_warnings()
     try:
         return int(args.func(args) or EXIT_OK)
     except CausticlError as exc:

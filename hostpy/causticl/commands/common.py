@@ -11,6 +11,7 @@ from pathlib import Path
 import numpy as np
 
 from causticl.errors import DeviceError, InputError
+from causticl.paths import new_file_mode
 from causticl.scene import load_scene
 
 # Exit statuses of the `causticl` command.
@@ -19,8 +20,6 @@ EXIT_INPUT = InputError.exit_code  # bad usage or input
 EXIT_DEVICE = DeviceError.exit_code  # device or kernel-build failure
 EXIT_INTERRUPTED = 130  # 128 + SIGINT, the shell's convention; the partial results are written
 
-# Results are for sharing: mkstemp makes its files private.
-JSON_MODE = 0o644
 
 
 def parse_sets(items: list[str] | None) -> dict[str, str]:
@@ -38,9 +37,9 @@ def load_scene_from_args(args):
     """The scene a command names: args.scene, with --width/--height/--set/--allow-outside-paths
     where the command has them."""
     kw = {}
-    if getattr(args, "width", None):
+    if getattr(args, "width", None) is not None:
         kw["width"] = args.width
-    if getattr(args, "height", None):
+    if getattr(args, "height", None) is not None:
         kw["height"] = args.height
     return load_scene(args.scene, allow_outside_paths=getattr(args, "allow_outside_paths", False), **kw, **parse_sets(getattr(args, "set", None)))
 
@@ -70,9 +69,14 @@ def write_json(path, obj) -> Path:
     folder = path.parent if str(path.parent) else Path(".")
     folder.mkdir(parents=True, exist_ok=True)
     fd, tmp = tempfile.mkstemp(dir=folder, prefix=f".{path.name}-")
-    with os.fdopen(fd, "w") as f:
-        json.dump(obj, f, indent=2, default=json_default)
-        f.write("\n")
-    os.chmod(tmp, JSON_MODE)
-    os.replace(tmp, path)
+    try:
+        with os.fdopen(fd, "w") as f:
+            json.dump(obj, f, indent=2, default=json_default)
+            f.write("\n")
+        os.chmod(tmp, new_file_mode())
+        os.replace(tmp, path)
+    except BaseException:  # a failed rename (path is a folder), Ctrl-C: no temp file is left
+        if os.path.exists(tmp):
+            os.unlink(tmp)
+        raise
     return path

@@ -54,7 +54,7 @@ FIGURE_DPI = 150
 def register(subparsers) -> None:
     p = subparsers.add_parser("compare", help="equal-time comparison of methods against a reference")
     p.add_argument("scene", help="built-in scene name or a .toml / Mitsuba .xml file")
-    p.add_argument("--reference", required=True, help="reference EXR at the render's size")
+    p.add_argument("--reference", required=True, help="reference EXR; the render takes its size unless --width/--height are given")
     p.add_argument("--time", type=float, required=True, help="render time per method, seconds (build excluded)")
     p.add_argument("--methods", default=DEFAULT_METHODS, help=f"comma-separated methods (default {DEFAULT_METHODS})")
     p.add_argument("--out", required=True, help="output folder")
@@ -283,6 +283,10 @@ def cmd_compare(args) -> int:
         raise InputError(f"--time: {args.time} is not a positive number of seconds")
     if not Path(args.reference).is_file():
         raise InputError(f"--reference: {args.reference}: no such file")
+    if args.width is None and args.height is None:
+        # No size asked for: the render takes the reference's.
+        h, w = read_image(args.reference).shape[:2]
+        args.width, args.height = w, h
     scene = load_scene_from_args(args)
     for warning in scene.warnings:
         print(f"causticl: warning: {warning}", file=sys.stderr)

@@ -7,17 +7,18 @@ import signal
 import sys
 import threading
 import time as _time
+import warnings
 from dataclasses import dataclass, field
 
 import numpy as np
 import pyopencl as cl
 
 from causticl.version import __version__
-from causticl.errors import InputError
+from causticl.errors import InputError, InputWarning
 from causticl.imageio import read_image
 from causticl.integrators.base import PassIntegrator
 from causticl.integrators.registry import integrator_class
-from causticl.opencl import program
+from causticl.opencl import cache, program
 from causticl.opencl.context import context_and_queue
 from causticl.opencl.device import Device, select_devices
 from causticl.opencl.program import BuiltProgram
@@ -74,12 +75,18 @@ def load_reference(reference, width: int, height: int) -> np.ndarray | None:
     if reference is None:
         return None
     if isinstance(reference, np.ndarray):
-        ref = reference
+        ref, name = reference, "--reference"
     else:
+        name = f"--reference {reference}"
+        if not str(reference).lower().endswith(".exr"):
+            raise InputError(f"{name}: a reference must be a linear EXR image (a PNG is tone-mapped and clipped)")
         ref = read_image(str(reference))
     ref = np.asarray(ref, dtype=np.float32)[..., :3]
-    if ref.shape[:2] != (height, width):
-        raise InputError(f"--reference: image is {ref.shape[1]}x{ref.shape[0]}, the render is {width}x{height}")
+    if ref.ndim != 3 or ref.shape[:2] != (height, width):
+        raise InputError(f"{name}: image is {ref.shape[1] if ref.ndim > 1 else '?'}x{ref.shape[0]}, the render is {width}x{height}")
+    bad = int((~np.isfinite(ref)).any(axis=-1).sum())
+    if bad:
+        raise InputError(f"{name}: {bad} of its {width * height} pixels are not finite (NaN or Inf)")
     return ref
 
 
@@ -117,6 +124,22 @@ def build_program(scene: Scene, method: str, dev, ctx, *, caustics_layer=False, 
     return features, cls, built
 
 
+def check_scene(scene: Scene, method) -> str:
+    """The API boundary's validation of a scene it is handed (causticl.scene.checks, the same
+    as a file gets) and of the method; warns once of a scene without any light's power.
+    Returns the method to use."""
+    where = checks.where_of(scene)
+    with np.errstate(over="ignore", invalid="ignore", divide="ignore", under="ignore"):
+        checks.validate_scene(scene, where)
+    method = scene.render.method if method is None else method
+    if method not in checks.METHODS:
+        raise InputError(checks.one_line(f"method {method!r}: must be one of {', '.join(checks.METHODS)}"))
+    msg = checks.light_warning(scene, where)
+    if msg is not None:
+        warnings.warn(msg, InputWarning, stacklevel=3)
+    return method
+
+
 def open_session(
     scene: Scene,
     method: str,
@@ -131,8 +154,12 @@ def open_session(
     frame: int = 0,
     normalmap_cache: dict | None = None,
     extra_defines: dict | None = None,
+    validated: bool = False,
 ) -> Session:
-    """extra_defines: see build_program (bench/specialization.py only)."""
+    """extra_defines: see build_program (bench/specialization.py only). validated: the caller
+    has checked the scene already (check_scene)."""
+    if not validated:
+        method = check_scene(scene, method)
     log = log or (lambda msg: print(msg, file=sys.stderr))
     dev = select_devices(device)[0] if not hasattr(device, "cl_device") else device
     ctx, queue = context_and_queue(dev)
@@ -154,7 +181,8 @@ def open_session(
             log(f"  buffer {name:<24} {nbytes:>12} bytes")
     integ = cls(ctx, queue, built, devscene, features, scene)
     tp = _time.perf_counter()
-    integ.prime()
+    with cache.build_lock():  # the first launches compile into PoCL's cache too
+        integ.prime()
     return Session(scene, method, dev, features, built, devscene, integ, extra_plan, ctx, _time.perf_counter() - tp)
 
 
@@ -173,11 +201,13 @@ def next_frame(sess: Session, scene: Scene, *, frame: int, normalmap_cache: dict
 
 def check_budget(spp, time, seed) -> None:
     """Refuses sample budgets, time budgets and seeds the passes cannot honour, before any build."""
-    if spp is not None and (isinstance(spp, bool) or not isinstance(spp, (int, np.integer)) or not 1 <= spp <= MAX_SPP):
+    if spp is not None and not checks.is_int(spp):
+        raise InputError(checks.one_line(f"--spp: {spp!r} is not an integer (samples per pixel)"))
+    if spp is not None and not 1 <= spp <= MAX_SPP:
         raise InputError(f"--spp: {spp} is outside 1..{MAX_SPP} (the limit on samples per pixel)")
     if time is not None and not (isinstance(time, (int, float, np.number)) and time > 0 and math.isfinite(time)):
         raise InputError(f"--time: {time} is not a positive number of seconds")
-    if seed is not None and (isinstance(seed, bool) or not isinstance(seed, (int, np.integer)) or not 0 <= seed <= checks.UINT32_MAX):
+    if seed is not None and (not checks.is_int(seed) or not 0 <= seed <= checks.UINT32_MAX):
         raise InputError(f"--seed: {seed} is outside 0..{checks.UINT32_MAX} (the kernels' 32-bit seed)")
 
 
@@ -203,7 +233,7 @@ def render(
     on interruption; resume=path continues a checkpointed render. `device` may name several
     devices (or `all`), and split_devices=N splits each CPU device into N sub-devices: they
     render the frame together (causticl.rendering.multidevice)."""
-    method = method or scene.render.method
+    method = check_scene(scene, method)
     seed = scene.render.seed if seed is None else seed
     if spp is None and time is None:
         spp = scene.render.spp or DEFAULT_SPP
@@ -211,7 +241,7 @@ def render(
     check_budget(spp, time, seed)
     ref = load_reference(reference, scene.width, scene.height)
     devices = [device] if hasattr(device, "cl_device") else select_devices(device, split_devices)
-    kw = dict(caustics_layer=caustics_layer, walk_fp64=walk_fp64, progress=progress, verbose=verbose)
+    kw = dict(caustics_layer=caustics_layer, walk_fp64=walk_fp64, progress=progress, verbose=verbose, validated=True)
     if len(devices) > 1:
         group = open_group(scene, method, devices, open_session, log=log, **kw)
         return run_passes(group.sessions[0], spp=spp, time=time, seed=seed, reference=ref, progress=progress, checkpoint=checkpoint, resume=resume, group=group)
@@ -253,9 +283,8 @@ class StopRequest:
 
 
 def identity(sess: "Session", seed: int) -> dict:
-    """What a checkpoint of this render must match to be resumed by it."""
-    s = sess.scene
-    return {"scene": s.name, "method": sess.method, "seed": int(seed), "width": s.width, "height": s.height, "features": sess.features.names}
+    """What a checkpoint of this render must match to be resumed by it (its content included)."""
+    return ckpt.render_identity(sess.scene, sess.method, seed, sess.features.names)
 
 
 class _PassLoop:
@@ -279,16 +308,29 @@ class _PassLoop:
         self.t0 = self.last_save = _time.perf_counter()
         self.spp_start = film.spp
 
+    def integrators(self) -> list:
+        return [x.integrator for x in self.group.sessions] if self.group is not None else [self.integ]
+
     def resume(self, path) -> None:
-        film_state, integ_state, self.elapsed_before = ckpt.load(path, identity(self.sess, self.seed))
+        film_state, states, self.elapsed_before = ckpt.load(path, identity(self.sess, self.seed))
         if self.spp is not None and int(film_state["spp"]) > self.spp:
             raise InputError(f"--resume: {path} already holds {film_state['spp']} spp, more than the {self.spp} asked for")
         self.film.load_state(film_state)
-        self.integ.load_state(integ_state)
+        integs = self.integrators()
+        if len(states) != len(integs):
+            # Another number of devices: the counters are sums, so the first session takes them all.
+            total = {k: sum(np.asarray(st[k]) for st in states if k in st) for k in set().union(*states)}
+            states = [total] + [{k: np.zeros_like(v) for k, v in total.items()} for _ in integs[1:]]
+        for integ, state in zip(integs, states):
+            integ.load_state(state)
         self.spp_start = self.film.spp
+        if self.time is not None:
+            # A time budget counts the time the checkpoint's render already spent.
+            self.time = self.time - self.elapsed_before
 
     def save_checkpoint(self, elapsed: float) -> None:
-        ckpt.save(self.checkpoint[0], self.film, self.integ.state(), identity(self.sess, self.seed), self.elapsed_before + elapsed)
+        states = [integ.state() for integ in self.integrators()]
+        ckpt.save(self.checkpoint[0], self.film, states, identity(self.sess, self.seed), self.elapsed_before + elapsed)
 
     def sample_error(self, elapsed: float) -> None:
         if self.ref is not None and elapsed >= self.next_sample_t:
@@ -380,7 +422,7 @@ class _PassLoop:
             "spp": film.spp,
             "seed": self.seed,
             "device": sess.device.stats_info(),
-            "time_s": render_s,
+            "time_s": self.elapsed_before + render_s,  # a resumed render's total
             "build_s": sess.built.build_s + sess.prime_s,
             "cache_hit": sess.built.cache_hit,
             "features": sess.features.names,
