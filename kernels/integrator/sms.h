@@ -30,8 +30,8 @@ typedef struct {
 typedef struct {
     float solver_threshold;
     float uniqueness_threshold;
-    float pad0;
-    float pad1;
+    float outlier_min;   // render.outliers=reweight: top of the first cascade (sample luminance)
+    float outlier_base;  // ratio of consecutive cascades' thresholds
     int trials;          // M (biased SMS, reuse phase 1)
     int max_trials;      // cap of the unbiased Bernoulli loop
     int max_iterations;
@@ -67,7 +67,9 @@ typedef struct {
 #define SMS_STAT_TOO_DEEP 25        // solutions whose path would exceed max_depth (not summed)
 #define SMS_STAT_DUPLICATES 26      // walks stopped on a solution the estimate already held
 #define SMS_STAT_DUPLICATE_ITERATIONS 27  // the Newton iterations of those walks
-#define SMS_STATS_N 28
+#define SMS_STAT_WEIGHT_FULL 28     // float bits: luminance of the estimates without the clamp
+#define SMS_STAT_WEIGHT_REMOVED 29  // float bits: luminance of what the clamp removed
+#define SMS_STATS_N 30
 
 // Distinct solutions one biased estimate can hold; beyond it new solutions are not summed
 // (counted as SMS_STAT_SOLUTIONS overflow by the host: solutions > capacity never happens

@@ -331,8 +331,9 @@ inline vec3 chain_throughput(const SceneData* sc, const RS(Chain)* ch, vec3 x0, 
 // Contribution of a solved chain to the receiver, without the path throughput; 0 when the light
 // is occluded or faces away. *clamped is set when the geometry-term clamp applied.
 inline vec3 sms_contribution(const SceneData* sc, const Receiver* rc, const RS(Chain)* ch, const LightPoint* lp, const CasterOffset* co,
-                             const WalkConfig* wc, bool* clamped, bool* occluded) {
+                             const WalkConfig* wc, bool* clamped, bool* occluded, vec3* removed) {
     *clamped = false;
+    *removed = v3s(0.0f);
     *occluded = false;
     const RS(MVertex)* last = &ch->v[ch->k - 1];
     vec3 pl = RS(r3_to_f3)(last->p);
@@ -347,8 +348,16 @@ inline vec3 sms_contribution(const SceneData* sc, const Receiver* rc, const RS(C
     }
     rfloat G = RS(geometry_term)(ch, RS(r3_from3)(rc->x0), RS(r3_from3)(lp->p), RS(r3_from3)(light_n), wc->halfvector, (rfloat)wc->min_seg);
     float g = (float)G;
-    if (wc->clamp) {
-        // The reference's variance clamp: |det dx1/dx2| <= 1 in orthonormal coordinates.
+    float g_full = g;
+    if (wc->clamp && ch->k == 1) {
+        // The reference's variance clamp: |det dx1/dx2| <= 1 in orthonormal coordinates, of
+        // single-scatter chains only, as in the reference (its multi-bounce code has the clamp
+        // commented out). For a chain, bounding G by the receiver-to-first-vertex point term is no
+        // fold test: measured on `slab` (two-vertex chains through the glass, sms, 64x36, 16 spp,
+        // seed 3) it cut 1070 of 19780 solutions (5.4 %) on 6.6 % of the pixels and removed
+        // 7.1 % of the caustic energy, while the brightest pixel only fell from 6.47 to 5.53;
+        // on the single-scatter `ring` (60x45, 16 spp) it cut 1 solution in 27143 (0.18 % of
+        // the energy). So chains are left unclamped.
         const RS(MVertex)* v = &ch->v[0];
         vec3 d01 = rc->x0 - RS(r3_to_f3)(v->p);
         float r2 = v3_len2(d01);
@@ -362,7 +371,9 @@ inline vec3 sms_contribution(const SceneData* sc, const Receiver* rc, const RS(C
     vec3 d1 = v3_normalize(RS(r3_to_f3)(ch->v[0].p) - rc->x0);
     Material m0 = sc->materials[rc->material0];
     vec3 f0 = bsdf_eval(&m0, rc->base, rc->wi0_local, frame_to_local(rc->frame0, d1));
-    return f0 * chain_throughput(sc, ch, rc->x0, lp->p, co) * lp->radiance * (g * lp->weight);
+    vec3 unit = f0 * chain_throughput(sc, ch, rc->x0, lp->p, co) * lp->radiance;
+    if (*clamped) *removed = unit * ((g_full - g) * lp->weight);
+    return unit * (g * lp->weight);
 }
 
 // Direction from x0 to the first vertex: what identifies a solution (with the chain length).
@@ -380,9 +391,9 @@ inline bool solution_set_add(SolutionSet* set, vec3 d, int k, float threshold) {
     return true;
 }
 
-// Adds a solution's contribution, with its bookkeeping.
+// Adds a solution's contribution, with its bookkeeping; *removed gets what the clamp took off it.
 inline vec3 solution_contribution(const SceneData* sc, const Receiver* rc, const RS(Chain)* ch, const LightPoint* lp, const CasterOffset* co,
-                                  const WalkConfig* wc, int* st);
+                                  const WalkConfig* wc, int* st, vec3* removed);
 
 // Start direction of a trial: toward a uniform area sample on the caster (SMS), or toward the
 // caster's bounding-box centre (conductors) / the light point (dielectrics) for MNEE (Hanika et al. 2015).
@@ -404,11 +415,108 @@ inline vec3 trial_direction(const SceneData* sc, const Receiver* rc, int caster,
 }
 
 inline vec3 solution_contribution(const SceneData* sc, const Receiver* rc, const RS(Chain)* ch, const LightPoint* lp, const CasterOffset* co,
-                                  const WalkConfig* wc, int* st) {
+                                  const WalkConfig* wc, int* st, vec3* removed) {
     bool clamped, occluded;
-    vec3 c = sms_contribution(sc, rc, ch, lp, co, wc, &clamped, &occluded);
+    vec3 c = sms_contribution(sc, rc, ch, lp, co, wc, &clamped, &occluded, removed);
     stat_add(st, SMS_STAT_SOLUTIONS, 1);
     stat_add(st, SMS_STAT_CLAMPED, clamped ? 1 : 0);
     if (occluded) stat_add(st, SMS_STAT_FAILURE0 + WALK_OCCLUDED, 1);
     return c;
 }
+
+// What a pixel's SMS estimates add up beside the image: the clamp's removed energy (stats and the
+// `clamped` layer) and, with render.outliers=reweight, the cascade buffers.
+typedef struct {
+    vec3 removed;       // sum of the removed parts (times the path throughput)
+    float lum_full;     // luminance of the unclamped estimates
+    float lum_removed;  // luminance of the removed parts
+#ifdef OUTLIER_CASCADES
+    vec3 casc[OUTLIER_CASCADES];
+#endif
+} PixelTally;
+
+inline float luminance(vec3 c) { return 0.2126f * c.x + 0.7152f * c.y + 0.0722f * c.z; }
+
+inline void tally_init(PixelTally* t) {
+    t->removed = v3s(0.0f);
+    t->lum_full = 0.0f;
+    t->lum_removed = 0.0f;
+#ifdef OUTLIER_CASCADES
+    for (int k = 0; k < OUTLIER_CASCADES; ++k) t->casc[k] = v3s(0.0f);
+#endif
+}
+
+#ifdef OUTLIER_CASCADES
+// Splits a sample between the two cascades whose thresholds tau_k = min * base^k bracket its
+// luminance, linearly in log space (the framebuffer cascades of Zirr, Hanika and Dachsbacher 2018).
+inline void cascade_splat(PixelTally* t, vec3 c, __global const SMSConfig* cfg) {
+    float l = luminance(c);
+    if (!(l > cfg->outlier_min)) {
+        t->casc[0] += c;
+        return;
+    }
+    float x = m_log(l / cfg->outlier_min) / m_log(cfg->outlier_base);
+    int j = (int)m_floor(x);
+    if (j >= OUTLIER_CASCADES - 1) {
+        t->casc[OUTLIER_CASCADES - 1] += c;
+        return;
+    }
+    float f = x - (float)j;
+    t->casc[j] += c * (1.0f - f);
+    t->casc[j + 1] += c * f;
+}
+#endif
+
+// Adds one request's estimate c (finite, with the path throughput) and what the clamp removed of
+// it; returns what goes to the pixel's pass sum (nothing under reweight: the cascades hold it).
+inline vec3 tally_request(PixelTally* t, vec3 c, vec3 removed, __global const SMSConfig* cfg) {
+    if (v3_isfinite(removed)) {
+        t->removed += removed;
+        t->lum_full += luminance(c + removed);
+        t->lum_removed += luminance(removed);
+    }
+#ifdef OUTLIER_CASCADES
+    cascade_splat(t, c, cfg);
+    return v3s(0.0f);
+#else
+    return c;
+#endif
+}
+
+// The tally's stats slots (float bits: the host sums them as floats).
+inline void tally_stats(const PixelTally* t, int* st) {
+    st[SMS_STAT_WEIGHT_FULL] = as_int(t->lum_full);
+    st[SMS_STAT_WEIGHT_REMOVED] = as_int(t->lum_removed);
+}
+
+#ifdef CAUSTICS_LAYER
+#define PASS_CLAMPED_ARG __global float4* out_clamped,
+#else
+#define PASS_CLAMPED_ARG
+#endif
+#ifdef OUTLIER_CASCADES
+#define PASS_CASCADE_ARG __global float4* out_cascades,
+#else
+#define PASS_CASCADE_ARG
+#endif
+
+// Writes the tally's per-pixel outputs of one launch (this launch's own: the host adds them up;
+// the SMS pass is their only writer). The buffers a program lacks are passed as 0.
+inline void tally_write(const PixelTally* t, int gid, __global float4* clamped_out, __global float4* cascades_out) {
+#ifdef CAUSTICS_LAYER
+    clamped_out[gid] = v4_from3(t->removed, 0.0f);
+#endif
+#ifdef OUTLIER_CASCADES
+    for (int k = 0; k < OUTLIER_CASCADES; ++k) cascades_out[gid * OUTLIER_CASCADES + k] = v4_from3(t->casc[k], 0.0f);
+#endif
+}
+#ifdef CAUSTICS_LAYER
+#define TALLY_CLAMPED out_clamped
+#else
+#define TALLY_CLAMPED 0
+#endif
+#ifdef OUTLIER_CASCADES
+#define TALLY_CASCADES out_cascades
+#else
+#define TALLY_CASCADES 0
+#endif

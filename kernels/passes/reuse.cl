@@ -154,7 +154,7 @@ __kernel void reuse_record(SCENE_ARGS, __global const SMSRequest* requests, int 
 // Phase 2. reuse_size: side of the reuse range in pixels (a power of two; 1 = own pixel only).
 __kernel void reuse_pass(SCENE_ARGS, __global const SMSRequest* requests, int slots, __global const SMSConfig* cfg, __global const float4* pool,
                          __global const int* offsets, __global const int* counts, int reuse_size, float dedup_threshold, __global float4* out_rgb,
-                         __global int* out_nonfinite, PASS_CAUSTIC_ARG __global int* sms_stats, int4 tile, uint seed) {
+                         __global int* out_nonfinite, PASS_CAUSTIC_ARG PASS_CLAMPED_ARG PASS_CASCADE_ARG __global int* sms_stats, int4 tile, uint seed) {
     int gid = get_global_id(0);
     if (gid >= tile.z * tile.w) return;
     SCENE_INIT(sc);
@@ -169,6 +169,8 @@ __kernel void reuse_pass(SCENE_ARGS, __global const SMSRequest* requests, int sl
     int bx = px / reuse_size * reuse_size, by = py / reuse_size * reuse_size;
     int ex = min(bx + reuse_size, w), ey = min(by + reuse_size, h);
     vec3 sum = v3s(0.0f);
+    PixelTally tally;
+    tally_init(&tally);
     for (int r = 0; r < slots; ++r) {
         __global const SMSRequest* rq = &requests[gid * slots + r];
         if (rq->material < 0) continue;
@@ -199,7 +201,7 @@ __kernel void reuse_pass(SCENE_ARGS, __global const SMSRequest* requests, int sl
         // Most starts of a range are the same solution seen from neighbouring pixels: their walks
         // stop as soon as Newton predicts one this request already holds.
         wc.known = &set;
-        vec3 est = v3s(0.0f);
+        vec3 est = v3s(0.0f), removed = v3s(0.0f);
         // One offset normal per caster and request, drawn when the caster is first met.
         int offset_caster[REUSE_OFFSETS];
         CasterOffset offsets_drawn[REUSE_OFFSETS];
@@ -219,15 +221,20 @@ __kernel void reuse_pass(SCENE_ARGS, __global const SMSRequest* requests, int sl
             bool seed_ok;
             vec3 d0 = v3_normalize(v3_from4(starts[j]) - rc.x0);
             if (sms_walk_from(&sc, &rc, d0, c, co.m, lp.p, &wc, false, &rng, &ch, st, &seed_ok) != WALK_OK) continue;
-            if (solution_set_add(&set, chain_direction(&rc, &ch), ch.k, wc.uniqueness)) est += solution_contribution(&sc, &rc, &ch, &lp, &co, &wc, st);
+            if (!solution_set_add(&set, chain_direction(&rc, &ch), ch.k, wc.uniqueness)) continue;
+            vec3 rm;
+            est += solution_contribution(&sc, &rc, &ch, &lp, &co, &wc, st, &rm);
+            removed += rm;
         }
         vec3 c = est * rc.beta;
-        if (v3_isfinite(c)) sum += c;
+        if (v3_isfinite(c)) sum += tally_request(&tally, c, removed * rc.beta, cfg);
         else out_nonfinite[gid] += 1;
     }
     out_rgb[gid] = out_rgb[gid] + v4_from3(sum, 0.0f);
 #ifdef CAUSTICS_LAYER
     out_caustic[gid] = out_caustic[gid] + v4_from3(sum, 0.0f);
 #endif
+    tally_write(&tally, gid, TALLY_CLAMPED, TALLY_CASCADES);
+    tally_stats(&tally, st);
     for (int i = 0; i < SMS_STATS_N; ++i) sms_stats[gid * SMS_STATS_N + i] = st[i];
 }

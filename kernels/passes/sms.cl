@@ -7,7 +7,7 @@
 #ifndef SMS_UNBIASED
 // Biased SMS (Zeltner et al. 2020): M trials per caster, distinct solutions summed, no 1/M.
 inline vec3 estimate_biased(const SceneData* sc, const Receiver* rc, int caster, const LightPoint* lp, const WalkConfig* wc, int trials, bool mnee,
-                            Rng* rng, int* st) {
+                            Rng* rng, int* st, vec3* removed) {
     CasterOffset co = caster_offset(sc, caster, rng);
     vec3 sum = v3s(0.0f);
     SolutionSet set;
@@ -17,7 +17,10 @@ inline vec3 estimate_biased(const SceneData* sc, const Receiver* rc, int caster,
         bool seed_ok;
         vec3 d0 = trial_direction(sc, rc, caster, lp->p, mnee, rng);
         if (sms_walk_from(sc, rc, d0, caster, co.m, lp->p, wc, true, rng, &ch, st, &seed_ok) != WALK_OK) continue;
-        if (solution_set_add(&set, chain_direction(rc, &ch), ch.k, wc->uniqueness)) sum += solution_contribution(sc, rc, &ch, lp, &co, wc, st);
+        if (!solution_set_add(&set, chain_direction(rc, &ch), ch.k, wc->uniqueness)) continue;
+        vec3 r;
+        sum += solution_contribution(sc, rc, &ch, lp, &co, wc, st, &r);
+        *removed += r;
     }
     return sum;
 }
@@ -43,21 +46,24 @@ inline bool same_root(vec3 a, int ka, vec3 b, int kb, const WalkConfig* wc) {
 // Unbiased SMS (Zeltner et al. 2020): one solution, weighted by the number of Bernoulli trials it takes to
 // find it again, an unbiased estimate of 1/p. A cap on the trials (counted) bounds the loop.
 inline vec3 estimate_unbiased(const SceneData* sc, const Receiver* rc, int caster, const LightPoint* lp, const WalkConfig* wc, int max_trials, Rng* rng,
-                              int* st) {
+                              int* st, vec3* removed) {
     CasterOffset co = caster_offset(sc, caster, rng);
     RS(Chain) ch;
     bool seed_ok;
     vec3 d0 = trial_direction(sc, rc, caster, lp->p, false, rng);
     if (sms_walk_from(sc, rc, d0, caster, co.m, lp->p, wc, true, rng, &ch, st, &seed_ok) != WALK_OK) return v3s(0.0f);
-    vec3 c = solution_contribution(sc, rc, &ch, lp, &co, wc, st);
+    vec3 r;
+    vec3 c = solution_contribution(sc, rc, &ch, lp, &co, wc, st, &r);
     if (v3_is_black(c)) return c;
     vec3 d = chain_direction(rc, &ch);
     int k = ch.k;
     for (int n = 1; n <= max_trials; ++n) {
         RS(Chain) tr;
         vec3 dt = trial_direction(sc, rc, caster, lp->p, false, rng);
-        if (sms_walk_from(sc, rc, dt, caster, co.m, lp->p, wc, true, rng, &tr, st, &seed_ok) == WALK_OK && same_root(chain_direction(rc, &tr), tr.k, d, k, wc))
+        if (sms_walk_from(sc, rc, dt, caster, co.m, lp->p, wc, true, rng, &tr, st, &seed_ok) == WALK_OK && same_root(chain_direction(rc, &tr), tr.k, d, k, wc)) {
+            *removed += r * (float)n;
             return c * (float)n;
+        }
     }
     stat_add(st, SMS_STAT_TRIAL_CAP, 1);
     return v3s(0.0f);
@@ -65,7 +71,7 @@ inline vec3 estimate_unbiased(const SceneData* sc, const Receiver* rc, int caste
 #endif
 
 __kernel void sms_pass(SCENE_ARGS, __global const SMSRequest* requests, int slots, __global const SMSConfig* cfg, __global float4* out_rgb,
-                       __global int* out_nonfinite, PASS_CAUSTIC_ARG __global int* sms_stats, int4 tile, uint seed) {
+                       __global int* out_nonfinite, PASS_CAUSTIC_ARG PASS_CLAMPED_ARG PASS_CASCADE_ARG __global int* sms_stats, int4 tile, uint seed) {
     int gid = get_global_id(0);
     if (gid >= tile.z * tile.w) return;
     SCENE_INIT(sc);
@@ -73,6 +79,8 @@ __kernel void sms_pass(SCENE_ARGS, __global const SMSRequest* requests, int slot
     int st[SMS_STATS_N];
     for (int i = 0; i < SMS_STATS_N; ++i) st[i] = 0;
     vec3 sum = v3s(0.0f);
+    PixelTally tally;
+    tally_init(&tally);
     for (int r = 0; r < slots; ++r) {
         __global const SMSRequest* rq = &requests[gid * slots + r];
         if (rq->material < 0) continue;
@@ -81,20 +89,20 @@ __kernel void sms_pass(SCENE_ARGS, __global const SMSRequest* requests, int slot
         Rng rng = rng_make((uint)rq->pixel, (uint)rq->sample, seed ^ SMS_RNG_SALT ^ ((uint)rq->slot * 0x85ebca6bu));
         LightPoint lp = sms_light_point(&sc, &rng);
         if (!lp.valid) continue;
-        vec3 est = v3s(0.0f);
+        vec3 est = v3s(0.0f), removed = v3s(0.0f);
         for (int c = 0; c < sc.consts->num_shapes; ++c) {
             if (!(sc.surf.shapes[c].flags & SHAPE_CASTER)) continue;
 #if defined(SMS_UNBIASED)
-            est += estimate_unbiased(&sc, &rc, c, &lp, &wc, cfg->max_trials, &rng, st);
+            est += estimate_unbiased(&sc, &rc, c, &lp, &wc, cfg->max_trials, &rng, st, &removed);
 #elif defined(MNEE)
-            est += estimate_biased(&sc, &rc, c, &lp, &wc, 1, true, &rng, st);
+            est += estimate_biased(&sc, &rc, c, &lp, &wc, 1, true, &rng, st, &removed);
 #else
-            est += estimate_biased(&sc, &rc, c, &lp, &wc, cfg->trials, false, &rng, st);
+            est += estimate_biased(&sc, &rc, c, &lp, &wc, cfg->trials, false, &rng, st, &removed);
 #endif
         }
         vec3 c = est * rc.beta;
         // A non-finite estimate is dropped and counted, like a non-finite path sample.
-        if (v3_isfinite(c)) sum += c;
+        if (v3_isfinite(c)) sum += tally_request(&tally, c, removed * rc.beta, cfg);
         else out_nonfinite[gid] += 1;
     }
     float4 acc = out_rgb[gid];
@@ -102,5 +110,7 @@ __kernel void sms_pass(SCENE_ARGS, __global const SMSRequest* requests, int slot
 #ifdef CAUSTICS_LAYER
     out_caustic[gid] = out_caustic[gid] + v4_from3(sum, 0.0f);
 #endif
+    tally_write(&tally, gid, TALLY_CLAMPED, TALLY_CASCADES);
+    tally_stats(&tally, st);
     for (int i = 0; i < SMS_STATS_N; ++i) sms_stats[gid * SMS_STATS_N + i] = st[i];
 }

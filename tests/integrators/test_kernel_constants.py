@@ -8,6 +8,7 @@ kernel's values, and each is compared with the host's.
 
 import manifold_ref
 import numpy as np
+import pytest
 from kernel_harness import run
 
 from causticl.integrators import reuse, sms
@@ -89,6 +90,18 @@ def test_every_counter_has_a_name():
     assert named.isdisjoint(failures)
     # FAILURE0 + 0 (success) is never counted: successes have their own counter.
     assert named | failures | {sms.FAILURE0} == set(range(sms.SMS_STATS_N))
+
+
+def test_float_slots_are_the_weight_sums():
+    # The two slots the kernel writes as float bits (tally_stats) and the host sums as floats;
+    # their kernel values are checked with the others by SMS_STAT_WEIGHT_FULL / _REMOVED.
+    assert sms.FLOAT_STATS == [sms.STAT["weight_full"], sms.STAT["weight_removed"]]
+    block = np.zeros((3, sms.SMS_STATS_N), np.int32)
+    block[:, sms.STAT["clamped"]] = 2
+    block.view(np.float32)[:, sms.FLOAT_STATS] = [[1.5, 0.25]] * 3
+    t = sms.sum_stats(block)
+    assert t[sms.STAT["clamped"]] == 6 and list(t[sms.FLOAT_STATS]) == [4.5, 0.75]
+    assert sms.manifold_stats(t)["clamped_weight_fraction"] == pytest.approx(0.75 / 4.5)
 
 
 def test_reference_walk_uses_the_kernels_failure_codes():

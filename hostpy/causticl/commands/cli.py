@@ -90,7 +90,7 @@ def cmd_render(args) -> int:
     )
     meta = {k: result.stats[k] for k in ("method", "spp", "time_s", "seed", "version", "scene")}
     meta["device"] = result.stats["device"]["name"]
-    layers = {"caustics": result.caustic} if result.caustic is not None else None
+    layers = {name: img for name, img in (("caustics", result.caustic), ("clamped", result.clamped)) if img is not None} or None
     write_image(out, result.image, metadata=meta, exposure=args.exposure, layers=layers if out.endswith(".exr") else None)
     if result.caustic is not None and not out.endswith(".exr"):
         stem = Path(out)

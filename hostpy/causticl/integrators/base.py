@@ -39,7 +39,10 @@ def register_integrator(*methods: str):
 class PassSink(Protocol):
     """Where an integrator hands a launch's per-pixel sums (rendering.film.Film is one)."""
 
-    def add_pass(self, tile: "Tile", rgb_count: np.ndarray, nonfinite: np.ndarray, caustic: np.ndarray | None = None) -> None: ...
+    def add_pass(self, tile: "Tile", rgb_count: np.ndarray, nonfinite: np.ndarray, caustic: np.ndarray | None = None, **layers) -> None: ...
+
+    # layers (only those the program has): clamped (n, 4), what the geometry clamp removed, with
+    # the caustics layer; cascades (n, K, 4), render.outliers=reweight's SMS contributions.
 
 
 def global_size(n: int) -> int:
@@ -117,6 +120,15 @@ class PassIntegrator:
         self.host_nonfinite = np.zeros(n, np.int32)
         self.host_caustic = np.zeros((n, 4), np.float32) if self.caustics else None
         self.pt_kernel = program.kernel("pt_pass")
+        # The SMS pass's own per-pixel outputs: what the clamp removed (with the caustics layer)
+        # and the outlier cascades.
+        sms = features.has("SMS")
+        self.clamped_layer = self.caustics and sms
+        self.cascades = features.defines.get("OUTLIER_CASCADES", 0) if sms else 0
+        self.out_clamped = cl.Buffer(ctx, mf.WRITE_ONLY, 16 * n) if self.clamped_layer else None
+        self.host_clamped = np.zeros((n, 4), np.float32) if self.clamped_layer else None
+        self.out_cascades = cl.Buffer(ctx, mf.WRITE_ONLY, 16 * n * self.cascades) if self.cascades else None
+        self.host_cascades = np.zeros((n, self.cascades, 4), np.float32) if self.cascades else None
 
     @classmethod
     def pass_plan(cls, scene, features) -> list[tuple[str, int]]:
@@ -124,6 +136,11 @@ class PassIntegrator:
         plan = [("pass.rgb", 16 * n), ("pass.nonfinite", 4 * n)]
         if features.has("CAUSTICS_LAYER"):
             plan.append(("pass.caustic", 16 * n))
+        if features.has("SMS"):
+            if features.has("CAUSTICS_LAYER"):
+                plan.append(("pass.clamped", 16 * n))
+            if features.has("OUTLIER_CASCADES"):
+                plan.append(("pass.cascades", 16 * n * features.defines["OUTLIER_CASCADES"]))
         return plan
 
     # Pixels one launch may cover (the pass buffers' size); methods with per-sample buffers lower it.
@@ -158,6 +175,10 @@ class PassIntegrator:
     def pt_extra_args(self) -> list:
         return []
 
+    def sms_out_args(self) -> list:
+        """The SMS pass's arguments after out_caustic: out_clamped, out_cascades (where present)."""
+        return [b for b in (self.out_clamped, self.out_cascades) if b is not None]
+
     def enqueue_pt(self, tile: Tile, sample_offset: int, spp: int, seed: int, center_first: bool = False) -> None:
         self.pt_kernel(
             self.queue,
@@ -174,12 +195,20 @@ class PassIntegrator:
         cl.enqueue_copy(self.queue, self.host_nonfinite[:count], self.out_nonfinite)
         if self.caustics:
             cl.enqueue_copy(self.queue, self.host_caustic[:count], self.out_caustic)
+        layers = {}
+        if self.clamped_layer:
+            cl.enqueue_copy(self.queue, self.host_clamped[:count], self.out_clamped)
+            layers["clamped"] = self.host_clamped[:count]
+        if self.cascades:
+            cl.enqueue_copy(self.queue, self.host_cascades[:count], self.out_cascades)
+            layers["cascades"] = self.host_cascades[:count]
         self.queue.finish()
         film.add_pass(
             tile,
             self.host_rgb[:count],
             self.host_nonfinite[:count],
             self.host_caustic[:count] if self.caustics else None,
+            **layers,
         )
 
     def run_pass(self, film: PassSink, tiles: list[Tile], sample_offset: int, spp: int, seed: int, until=None) -> int:

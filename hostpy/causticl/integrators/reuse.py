@@ -13,6 +13,7 @@ import pyopencl as cl
 from causticl.errors import InputError
 from causticl.integrators.base import register_integrator
 from causticl.integrators.sms import (
+    sum_stats,
     SMS_MAX_SPP_PER_LAUNCH,
     SMS_REQUESTS_PER_SAMPLE,
     SMS_STATS_N,
@@ -64,7 +65,7 @@ class ReuseIntegrator(SMSIntegrator):
         self.counts = cl.Buffer(ctx, mf.READ_WRITE, 4 * n)
         self.host_offsets = np.zeros(n, np.int32)
         self.host_counts = np.zeros(n, np.int32)
-        self.phase1_totals = np.zeros(SMS_STATS_N, np.int64)
+        self.phase1_totals = np.zeros(SMS_STATS_N, np.float64)
         self.stored = 0
         self.records_truncated = 0
         self.record_kernel = program.kernel("reuse_record")
@@ -150,7 +151,7 @@ class ReuseIntegrator(SMSIntegrator):
         cl.enqueue_copy(self.queue, self.host_scratch[:count], self.scratch)
         cl.enqueue_copy(self.queue, self.host_stats[:count], self.stats_buf)
         self.queue.finish()
-        self.phase1_totals += self.host_stats[:count].sum(axis=0, dtype=np.int64)
+        self.phase1_totals += sum_stats(self.host_stats[:count])
         c = self.host_scratch_counts[:count]
         pixels = tile.pixels(self.scene.width)
         self.host_counts[pixels] = c
@@ -208,6 +209,7 @@ class ReuseIntegrator(SMSIntegrator):
         args += [np.int32(rp.size), np.float32(rp.dedup_threshold), self.out_rgb, self.out_nonfinite]
         if self.caustics:
             args.append(self.out_caustic)
+        args += self.sms_out_args()
         args += [self.stats_buf, tile.vec(), np.uint32(seed)]
         self.reuse_kernel(self.queue, (tile.global_size,), (LOCAL_SIZE,), *self.devscene.args, *args)
 

@@ -19,7 +19,7 @@ structs.register(
 )
 structs.register(
     "SMSConfig",
-    [("float", n) for n in ("solver_threshold", "uniqueness_threshold", "pad0", "pad1")]
+    [("float", n) for n in ("solver_threshold", "uniqueness_threshold", "outlier_min", "outlier_base")]
     + [("int", n) for n in ("trials", "max_trials", "max_iterations", "halfvector", "twostage", "clamp_geometry", "max_depth", "reuse_max_iterations")],
     "integrator/sms.h",
 )
@@ -27,7 +27,7 @@ structs.register(
 # The kernels' numbers (kernels/integrator/sms.h, SMS_*): tests/integrators/test_kernel_constants.py
 # has a kernel write its own values and compares them with these.
 SMS_REQUESTS_PER_SAMPLE = 2
-SMS_STATS_N = 28
+SMS_STATS_N = 30
 STAT = {
     "walks": 0,
     "successes": 1,
@@ -47,7 +47,11 @@ STAT = {
     "too_deep": 25,
     "duplicates": 26,
     "duplicate_iterations": 27,
+    "weight_full": 28,
+    "weight_removed": 29,
 }
+# Slots that hold float bits (luminance sums), summed as floats; the totals are float64 for all.
+FLOAT_STATS = [STAT["weight_full"], STAT["weight_removed"]]
 FAILURE0 = 11  # SMS_STAT_FAILURE0: the counter of failure cause c is FAILURE0 + c
 # The walk's failure causes: CAUSES[c] is kernels/manifold/walk_impl.h's WALK_* code c.
 CAUSES = ["success", "missed", "singular", "tir", "no_progress", "budget", "wrong_event", "degenerate", "occluded", "other_shape"]
@@ -57,7 +61,7 @@ SMS_MAX_SPP_PER_LAUNCH = 4
 REQUEST_BUFFER_BYTES = 96 << 20
 
 
-def sms_config(scene) -> np.ndarray:
+def sms_config(scene, method: str) -> np.ndarray:
     p = scene.sms
     c = structs.zeros("SMSConfig", 1)
     c["solver_threshold"] = p.solver_threshold
@@ -67,7 +71,9 @@ def sms_config(scene) -> np.ndarray:
     c["max_iterations"] = p.max_iterations
     c["halfvector"] = 1 if p.constraint == "halfvector" else 0
     c["twostage"] = 0 if p.twostage is False else 1
-    c["clamp_geometry"] = 1 if p.clamp_geometry else 0
+    c["clamp_geometry"] = 1 if p.clamp_for(method) else 0
+    c["outlier_min"] = scene.render.outlier_min
+    c["outlier_base"] = scene.render.outlier_base
     c["max_depth"] = scene.render.max_depth
     c["reuse_max_iterations"] = scene.reuse.max_iterations if scene.reuse.max_iterations else p.max_iterations
     return c
@@ -77,8 +83,17 @@ def _ratio(num, den) -> float:
     return float(num) / float(den) if den > 0 else 0.0
 
 
+def sum_stats(block: np.ndarray) -> np.ndarray:
+    """The totals (float64) of per-pixel int32 stats rows: counts as integers, FLOAT_STATS as floats."""
+    out = block.sum(axis=0, dtype=np.int64).astype(np.float64)
+    out[FLOAT_STATS] = block.view(np.float32)[:, FLOAT_STATS].sum(axis=0, dtype=np.float64)
+    return out
+
+
 def manifold_stats(totals: np.ndarray) -> dict:
-    t = totals.astype(np.int64)
+    t = np.asarray(totals)
+    full = float(t[STAT["weight_full"]])
+    t = t.astype(np.int64)
     walks = int(t[STAT["walks"]])
 
     def mean(num, den):
@@ -94,6 +109,8 @@ def manifold_stats(totals: np.ndarray) -> dict:
         "seed_failures": int(t[STAT["seed_failures"]]),
         "solutions": int(t[STAT["solutions"]]),
         "clamped": int(t[STAT["clamped"]]),
+        # The share of the summed SMS path weight (luminance, unclamped) that the clamp removed.
+        "clamped_weight_fraction": _ratio(float(totals[STAT["weight_removed"]]), full),
         "trial_cap_hits": int(t[STAT["trial_cap"]]),
         "too_deep": int(t[STAT["too_deep"]]),
         # Walks of reuse's phase 2 stopped where Newton predicted a solution already found
@@ -125,10 +142,10 @@ class SMSIntegrator(PassIntegrator):
         self.chunk = chunk_pixels(self.num_pixels, spp_slots)
         rq = structs.DTYPES["SMSRequest"].itemsize
         self.requests = cl.Buffer(ctx, mf.READ_WRITE, self.chunk * spp_slots * SMS_REQUESTS_PER_SAMPLE * rq)
-        self.config = cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=sms_config(scene))
+        self.config = cl.Buffer(ctx, mf.READ_ONLY | mf.COPY_HOST_PTR, hostbuf=sms_config(scene, features.method))
         self.stats_buf = cl.Buffer(ctx, mf.WRITE_ONLY, self.chunk * SMS_STATS_N * 4)
         self.host_stats = np.zeros((self.chunk, SMS_STATS_N), np.int32)
-        self.totals = np.zeros(SMS_STATS_N, np.int64)
+        self.totals = np.zeros(SMS_STATS_N, np.float64)
         self.sms_kernel = program.kernel("sms_pass") if "passes/sms.cl" in self.entries else None
 
     @classmethod
@@ -150,6 +167,7 @@ class SMSIntegrator(PassIntegrator):
         args = [self.requests, np.int32(spp * SMS_REQUESTS_PER_SAMPLE), self.config, self.out_rgb, self.out_nonfinite]
         if self.caustics:
             args.append(self.out_caustic)
+        args += self.sms_out_args()
         args += [self.stats_buf, tile.vec(), np.uint32(seed)]
         self.sms_kernel(self.queue, (tile.global_size,), (LOCAL_SIZE,), *self.devscene.args, *args)
 
@@ -159,7 +177,7 @@ class SMSIntegrator(PassIntegrator):
     def read_stats(self, count: int) -> None:
         cl.enqueue_copy(self.queue, self.host_stats[:count], self.stats_buf)
         self.queue.finish()
-        self.totals += self.host_stats[:count].sum(axis=0, dtype=np.int64)
+        self.totals += sum_stats(self.host_stats[:count])
 
     def estimate(self, tile, spp: int, seed: int) -> None:
         """The method's estimator launch after the path launch of `tile`."""

@@ -318,6 +318,8 @@ def _still_result(scene, method, spp, seed, ref, job, resumed):
     if not done:
         raise KeyboardInterrupt
     first = done[0]
+    if "OUTLIER_CASCADES" in first["features"]:
+        raise InputError("render.outliers=reweight renders on one machine only (the cluster's tiles carry no cascades)")
     film = Film(scene.width, scene.height, "CAUSTICS_LAYER" in first["features"])
     if resumed:
         film.load_state(resumed[0])

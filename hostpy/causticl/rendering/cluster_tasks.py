@@ -59,7 +59,9 @@ class SubFilm:
                 self.caustic[:] = state["caustic"]
             self.spp = int(state["spp"])
 
-    def add_pass(self, tile, rgb_count, nonfinite, caustic=None) -> None:
+    def add_pass(self, tile, rgb_count, nonfinite, caustic=None, clamped=None, cascades=None) -> None:
+        # The cluster's tiles carry the image and the caustics layer only: the `clamped` layer
+        # and the outlier cascades are single-machine features (cluster.py refuses the latter).
         o = self.offsets[(tile.x, tile.y, tile.w, tile.h)]
         n = tile.count
         self.rgb[o : o + n] += rgb_count[:n, :3]

@@ -58,6 +58,8 @@ class RenderResult:
     caustic: np.ndarray | None = None
     interrupted: bool = False
     film: Film | None = field(default=None, repr=False)
+    # What the geometry clamp removed per pixel (with the caustics layer, SMS methods).
+    clamped: np.ndarray | None = None
 
 
 def _progress_bar(enabled: bool, spp: int | None, time_budget: float | None):
@@ -81,6 +83,21 @@ def load_reference(reference, width: int, height: int) -> np.ndarray | None:
     if ref.shape[:2] != (height, width):
         raise InputError(f"--reference: image is {ref.shape[1]}x{ref.shape[0]}, the render is {width}x{height}")
     return ref
+
+
+def film_for(scene: Scene, features: FeatureSet) -> Film:
+    """The film of a render with these switches: its layers and outlier cascades."""
+    sms = features.has("SMS")
+    r = scene.render
+    return Film(
+        scene.width,
+        scene.height,
+        features.has("CAUSTICS_LAYER"),
+        clamped_layer=sms and features.has("CAUSTICS_LAYER"),
+        cascades=features.defines.get("OUTLIER_CASCADES", 0) if sms else 0,
+        outlier_min=r.outlier_min,
+        outlier_base=r.outlier_base,
+    )
 
 
 @dataclass
@@ -430,7 +447,7 @@ def run_passes(
     after every pass. With a device group, its devices share every pass. checkpoint: (path,
     seconds) to save the film every so often (and on Ctrl-C); resume: a checkpoint path to
     continue from."""
-    film = film or Film(sess.scene.width, sess.scene.height, sess.features.has("CAUSTICS_LAYER"))
+    film = film or film_for(sess.scene, sess.features)
     run = _PassLoop(sess, film, spp=spp, time=time, seed=seed, reference=reference, checkpoint=checkpoint, group=group)
     if resume is not None:
         run.resume(resume)
@@ -447,4 +464,4 @@ def run_passes(
     stats = run.stats(render_s)
     if reference is not None:
         stats.update(run.error_stats(image, render_s))
-    return RenderResult(image, stats, film.caustic_image(), run.interrupted, film)
+    return RenderResult(image, stats, film.caustic_image(), run.interrupted, film, film.clamped_image())

@@ -63,6 +63,7 @@ MAX_COORDINATE = 1e15
 FOV_AXES = ("x", "y", "smaller", "larger", "diagonal")
 RFILTERS = ("box", "gaussian")
 CONSTRAINTS = ("angle", "halfvector")
+OUTLIER_MODES = ("none", "reweight")
 MISSING_TEXTURE_MODES = ("error", "gray")
 # What a missing colour texture becomes with missing_textures='gray'.
 MISSING_TEXTURE_GRAY = 0.5
@@ -191,6 +192,9 @@ _CHECKS = {
     "render.max_depth": (lambda v: 1 <= v <= MAX_PATH_DEPTH, f"at least 1 and at most the limit of {MAX_PATH_DEPTH}"),
     "render.rr_depth": (lambda v: 1 <= v <= MAX_PATH_DEPTH, f"at least 1 and at most the limit of {MAX_PATH_DEPTH}"),
     "render.seed": (lambda v: 0 <= v <= UINT32_MAX, f"non-negative and at most {UINT32_MAX}"),
+    "render.outliers": (lambda v: v in OUTLIER_MODES, f"one of {', '.join(OUTLIER_MODES)}"),
+    "render.outlier_min": (lambda v: v > 0 and math.isfinite(v), "a positive number"),
+    "render.outlier_base": (lambda v: v > 1 and math.isfinite(v), "a number above 1"),
     "sms.trials": (lambda v: 1 <= v <= MAX_TRIALS, f"a positive integer up to the limit of {MAX_TRIALS}"),
     "sms.max_trials": (lambda v: 1 <= v <= INT32_MAX, f"a positive integer up to {INT32_MAX}"),
     "sms.max_iterations": (lambda v: 1 <= v <= MAX_NEWTON_ITERATIONS, f"a positive integer up to the limit of {MAX_NEWTON_ITERATIONS}"),

@@ -216,11 +216,24 @@ class SMSParams:
     uniqueness_threshold: float = 1e-5
     constraint: str = "angle"  # angle | halfvector
     twostage: bool | None = None  # None = on where casters carry normal maps
-    clamp_geometry: bool = False  # the reference's min(1, det) variance clamp, off by default
+    # The reference's variance clamp |det dx1/dx2| <= 1 (a dimensionless area ratio, so the same
+    # for any scene scale). None = by method: on for the biased methods (sms, reuse, mnee), as in
+    # every published implementation, off for the unbiased ones (sms-unbiased, pt).
+    clamp_geometry: bool | None = None
     max_chain: int | None = None  # None = derived from the scene
     # MNEE only: False (the reference default) adds back, without MIS, the BSDF-sampled
     # receiver->caster->light paths that MNEE's deterministic seed would not have found.
     biased_mnee: bool = False
+
+    def clamp_for(self, method: str) -> bool:
+        """Whether `method` clamps the geometry term: the explicit setting, else the method's default."""
+        if self.clamp_geometry is not None:
+            return bool(self.clamp_geometry)
+        return method in CLAMPED_METHODS
+
+
+# The methods that clamp the geometry term by default (SMSParams.clamp_geometry None).
+CLAMPED_METHODS = ("sms", "reuse", "mnee")
 
 
 @dataclass
@@ -250,6 +263,11 @@ class RenderSettings:
     rr_depth: int = 5
     seed: int = 0
     hide_emitters: bool = False
+    # Fireflies of the unclamped SMS estimators: none | reweight (framebuffer cascades after
+    # Zirr, Hanika and Dachsbacher 2018, consistent: it converges to the unclamped image).
+    outliers: str = "none"
+    outlier_min: float = 0.25  # luminance of one sample at the top of the first cascade
+    outlier_base: float = 8.0  # ratio of consecutive cascades' thresholds
 
 
 @dataclass

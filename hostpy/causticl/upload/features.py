@@ -43,6 +43,10 @@ _LIGHT_SWITCH = {
 }
 
 
+# Cascade buffers of render.outliers=reweight (the SMS contributions split by luminance).
+OUTLIER_CASCADES = 8
+
+
 @dataclass
 class FeatureSet:
     """The switches of one program. `defines` go to the compiler as -D; `names` to the stats."""
@@ -99,4 +103,6 @@ def derive_features(
                     d["TEMPORAL"] = 1
             if walk_fp64:
                 d["WALK_FP64"] = 1
+            if scene.render.outliers == "reweight":
+                d["OUTLIER_CASCADES"] = OUTLIER_CASCADES
     return FeatureSet(method, d)
