@@ -94,7 +94,7 @@ def _write_results(args, out: Path, result) -> bool:
     log = lambda msg: print(msg, file=sys.stderr)  # noqa: E731
     meta = {k: result.stats[k] for k in ("method", "spp", "time_s", "seed", "version", "scene")}
     meta["device"] = result.stats["device"]["name"]
-    layers = {"caustics": result.caustic} if result.caustic is not None else None
+    layers = {name: img for name, img in (("caustics", result.caustic), ("clamped", result.clamped)) if img is not None} or None
     ok = outputs.save_image(out, result.image, metadata=meta, exposure=args.exposure, layers=layers, log=log)
     if result.caustic is not None and out.suffix.lower() != ".exr":
         ok = outputs.save_image(caustics_path(out), result.caustic, metadata=meta, exposure=args.exposure, layers=None, log=log) and ok

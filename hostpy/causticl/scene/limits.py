@@ -45,6 +45,8 @@ MAX_COORDINATE = 1e15
 FOV_AXES = ("x", "y", "smaller", "larger", "diagonal")
 RFILTERS = ("box", "gaussian")
 CONSTRAINTS = ("angle", "halfvector")
+# render.outliers: keep every sample, or re-weight fireflies by framebuffer cascades.
+OUTLIER_MODES = ("none", "reweight")
 MISSING_TEXTURE_MODES = ("error", "gray")
 # What a missing colour texture becomes with missing_textures='gray'.
 MISSING_TEXTURE_GRAY = 0.5
