@@ -12,6 +12,7 @@ import functools
 import json
 import sys
 
+from causticl.commands.common import check_frame_pattern
 from causticl.errors import InputError
 from causticl.imageio import json_default
 from causticl.rendering.cluster import DEFAULT_CHUNK, render_cluster, render_sequence_cluster, require_dask
@@ -55,12 +56,7 @@ def cmd_sequence_cluster(args, load, exit_interrupted: int) -> int:
     CLI's scene loader."""
 
     _check(args)
-    if "%" not in args.output:
-        raise InputError(f"-o {args.output}: a sequence needs a pattern with a frame number, e.g. out_%04d.exr")
-    try:
-        args.output % 0
-    except (TypeError, ValueError) as e:
-        raise InputError(f"-o {args.output}: not a pattern with one frame number such as %04d ({e})") from None
+    check_frame_pattern(args.output)
     scene = load(args)
     for w in scene.warnings:
         print(f"causticl: warning: {w}", file=sys.stderr)

@@ -68,3 +68,13 @@ def write_json(path, obj) -> Path:
             os.unlink(tmp)
         raise
     return path
+
+
+def check_frame_pattern(pattern: str) -> None:
+    """A sequence's output names one file per frame: a %-pattern with exactly one frame number."""
+    if "%" not in pattern:
+        raise InputError(f"-o {pattern}: a sequence needs a pattern with a frame number, e.g. out_%04d.exr")
+    try:
+        pattern % 0
+    except (TypeError, ValueError) as e:
+        raise InputError(f"-o {pattern}: not a pattern with one frame number such as %04d ({e})") from None

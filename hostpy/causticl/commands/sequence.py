@@ -9,20 +9,14 @@ from __future__ import annotations
 import json
 import sys
 
-from causticl.commands.common import EXIT_INTERRUPTED, EXIT_OK, add_allow_outside_paths, load_scene_from_args
-from causticl.errors import InputError
+from causticl.commands.common import EXIT_INTERRUPTED, EXIT_OK, add_allow_outside_paths, check_frame_pattern, load_scene_from_args
 from causticl.imageio import write_image
 from causticl.rendering.sequence import render_sequence
 from causticl.scene.checks import METHODS
 
 
 def cmd_sequence(args) -> int:
-    if "%" not in args.output:
-        raise InputError(f"-o {args.output}: a sequence needs a pattern with a frame number, e.g. out_%04d.exr")
-    try:
-        args.output % 0
-    except (TypeError, ValueError) as e:
-        raise InputError(f"-o {args.output}: not a pattern with one frame number such as %04d ({e})") from None
+    check_frame_pattern(args.output)
     scene = load_scene_from_args(args)
     for w in scene.warnings:
         print(f"causticl: warning: {w}", file=sys.stderr)
