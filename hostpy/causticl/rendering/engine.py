@@ -307,12 +307,14 @@ class _PassLoop:
         self.partial_tiles = 0
         self.t0 = self.last_save = _time.perf_counter()
         self.spp_start = film.spp
+        # Computed once: the content hash reads the files the model names (mesh files).
+        self.identity = identity(sess, seed)
 
     def integrators(self) -> list:
         return [x.integrator for x in self.group.sessions] if self.group is not None else [self.integ]
 
     def resume(self, path) -> None:
-        film_state, states, self.elapsed_before = ckpt.load(path, identity(self.sess, self.seed))
+        film_state, states, self.elapsed_before = ckpt.load(path, self.identity)
         if self.spp is not None and int(film_state["spp"]) > self.spp:
             raise InputError(f"--resume: {path} already holds {film_state['spp']} spp, more than the {self.spp} asked for")
         self.film.load_state(film_state)
@@ -330,7 +332,7 @@ class _PassLoop:
 
     def save_checkpoint(self, elapsed: float) -> None:
         states = [integ.state() for integ in self.integrators()]
-        ckpt.save(self.checkpoint[0], self.film, states, identity(self.sess, self.seed), self.elapsed_before + elapsed)
+        ckpt.save(self.checkpoint[0], self.film, states, self.identity, self.elapsed_before + elapsed)
 
     def sample_error(self, elapsed: float) -> None:
         if self.ref is not None and elapsed >= self.next_sample_t:
