@@ -107,7 +107,7 @@ def main() -> None:
         for method in [m for m in args.methods.split(",") if m]:
             for spp in [int(s) for s in args.spp.split(",") if s]:
                 rows.append(measure(name, method, size, spp, ref, keep, args.seed))
-                print(f"{name} {method} {spp} spp done", flush=True)
+                print("  ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in rows[-1].items()), flush=True)
     print(f"\ncaustic energy as a share of sms-unbiased's ({args.ref_spp} spp), clamp on (default) and off; "
           f"trimmed: without the reference's brightest {TRIM:.1%} of pixels; size {args.size}")
     print_table(rows, ["scene", "method", "spp", "share", "share trimmed", "share no clamp", "trimmed no clamp", "clamp's part of deficit", "clamped weight", "clamped"])

@@ -23,7 +23,7 @@ converge to, made here with --ref-spp), both cached under bench/results/. Each g
 and each reference's own noise (RMSE, from the spread of its independent halves) is printed
 beside the best method's error: it must be at most a third of it for the ranking to mean much.
 
-    python bench/equal_time.py [--time 60] [--scenes ring,plane,sphere,slab] [--sweep sphere,slab] [--seeds 5]
+    python bench/equal_time.py [--time 60] [--scenes ring-normalmapped,plane,sphere,slab,ring] [--sweep sphere,slab] [--seeds 5]
                                [--size WxH] [--ref-spp 4096]
 """
 
@@ -155,7 +155,7 @@ def against_table(name: str, runs: dict, refs: dict, key: str) -> list[dict]:
 def main() -> None:
     ap = argparse.ArgumentParser(description=__doc__)
     ap.add_argument("--time", type=float, default=60.0, help="seconds per method")
-    ap.add_argument("--scenes", default="ring,plane,sphere,slab,plane-rough")
+    ap.add_argument("--scenes", default="ring-normalmapped,plane,sphere,slab,ring", help="the paper's four scenes (its Ring is the normal-mapped one), the smooth ring fifth")
     ap.add_argument("--sweep", default="sphere,slab", help="scenes for the reuse-size sweep")
     ap.add_argument("--seeds", type=int, default=5, help="renders per method (seeds 0..K-1), errors pooled")
     ap.add_argument("--size", help="WxH for every scene instead of the bench resolutions (smoke runs)")

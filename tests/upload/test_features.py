@@ -114,6 +114,10 @@ MARKERS = [
     (sms_only(lambda d: "REUSE" not in d and "SMS_UNBIASED" not in d), r"\bestimate_biased\b"),
     (any_of("SMS_UNBIASED"), r"\bestimate_unbiased\b"),
     (any_of("MNEE"), r"\bmnee_target\b"),
+    # what the geometry clamp removed goes to a layer only with the caustics layer
+    (sms_only(any_of("CAUSTICS_LAYER")), r"\bout_clamped\b"),
+    # render.outliers=reweight's cascade buffers
+    (sms_only(any_of("OUTLIER_CASCADES")), r"\bcascade_splat\b|\bout_cascades\b"),
     # sample records exist only where samples are reused
     (any_of("REUSE"), r"__kernel void reuse_(record|pass)\b|\brec_pack\b|\bREUSE_SCRATCH\b"),
     # the previous frame's records are read only by a temporal sequence's program
@@ -170,11 +174,19 @@ def test_markers_appear_when_their_feature_is_on(loaded, cl_device):
     seen = set()
     for method in METHODS:
         base = derive_features(scene, method, caustics_layer=True, walk_fp64=True, temporal=True)
-        features = type(base)(method, {**base.defines, **dict.fromkeys(ALL_CONTENT, 1)})
+        features = type(base)(method, {**base.defines, **dict.fromkeys(ALL_CONTENT, 1), "OUTLIER_CASCADES": 8})
         src = assembled(scene, features, cl_device)
         assert check_markers(src, features.defines) == [], method
         seen |= {p for pred, p in MARKERS if pred(features.defines)}
     assert seen == {p for _, p in MARKERS}
+
+
+def test_outlier_cascades_come_from_the_scene(loaded):
+    scene = load_scene("ring", width=SIDE, height=SIDE, **{"render.outliers": "reweight"})
+    for method in METHODS:
+        d = derive_features(scene, method).defines
+        assert d.get("OUTLIER_CASCADES") == (8 if method != "pt" else None), method
+    assert "OUTLIER_CASCADES" not in derive_features(loaded["ring"], "sms").defines
 
 
 def test_build_takes_defines_from_features_only(loaded, cl_env):
@@ -213,6 +225,7 @@ def test_buffers_only_for_present_features(name, loaded):
         sms = features.has("SMS")
         assert groups == {"pass"} | ({"sms"} if sms else set()) | ({"reuse"} if method == "reuse" and sms else set())
         assert ("pass.caustic" in pass_names) is False  # no caustics layer asked for
+        assert not any(n in pass_names for n in ("pass.clamped", "pass.cascades"))
 
 
 def test_device_bytes_grow_with_the_method(tmp_path):
