@@ -1,9 +1,11 @@
 """The bias of the biased SMS estimators: for `sms` and `reuse` at increasing spp on the paper's
 four scenes, the caustic energy (the caustics layer's mean luminance) as a share of the unbiased
 reference's, an `sms-unbiased` render made here (or read from bench/results/, which git
-ignores), over the whole image and without the brightest 0.1 % of pixels (the reference's
-brightest: the folds and foci, where the geometry term is unbounded), with the geometry clamp
-on (the methods' default) and off. The clamp's share of the deficit is given apart.
+ignores), over the whole image and without the brightest 0.1 % of pixels (at least one): in
+"share trimmed" the reference's brightest (the folds and foci, where the geometry term is
+unbounded), the same pixels in both; in "share w/o own top" each image's own brightest (what a
+single fold firefly of the method, which lands anywhere, weighs); with the geometry clamp on
+(the methods' default) and off. The clamp's share of the deficit is given apart.
 
 One render per method and spp gives both: it renders with the clamp on and the `clamped` layer
 (what the clamp removed, per pixel); the same random streams without the clamp find the same
@@ -55,6 +57,12 @@ def unbiased_reference(name: str, size: tuple[int, int], spp: int, seed: int = 1
     return lum
 
 
+def without_own_top(lum: np.ndarray) -> float:
+    """Mean over the pixels left after the image's own brightest TRIM share (at least one)."""
+    v = np.sort(lum.ravel())
+    return float(v[: len(v) - max(1, int(TRIM * len(v)))].mean())
+
+
 def shares(lum: np.ndarray, ref: np.ndarray, keep: np.ndarray) -> tuple[float, float]:
     """(whole image, without the trimmed pixels) energy as a share of the reference's."""
     return float(lum.mean() / ref.mean()), float(lum[keep].mean() / ref[keep].mean())
@@ -74,6 +82,7 @@ def measure(name: str, method: str, size, spp: int, ref: np.ndarray, keep: np.nd
         "spp": spp,
         "share": s_on,
         "share trimmed": t_on,
+        "share w/o own top": without_own_top(on) / without_own_top(ref),
         "share no clamp": s_off,
         "trimmed no clamp": t_off,
         "clamp's part of deficit": (s_off - s_on) / deficit if abs(deficit) > 1e-12 else 0.0,
@@ -110,7 +119,7 @@ def main() -> None:
                 print("  ".join(f"{k}={v:.4g}" if isinstance(v, float) else f"{k}={v}" for k, v in rows[-1].items()), flush=True)
     print(f"\ncaustic energy as a share of sms-unbiased's ({args.ref_spp} spp), clamp on (default) and off; "
           f"trimmed: without the reference's brightest {TRIM:.1%} of pixels; size {args.size}")
-    print_table(rows, ["scene", "method", "spp", "share", "share trimmed", "share no clamp", "trimmed no clamp", "clamp's part of deficit", "clamped weight", "clamped"])
+    print_table(rows, ["scene", "method", "spp", "share", "share trimmed", "share w/o own top", "share no clamp", "trimmed no clamp", "clamp's part of deficit", "clamped weight", "clamped"])
     if args.json:
         write_json(Path(args.json), rows)
 
