@@ -357,10 +357,9 @@ inline vec3 sms_contribution(const SceneData* sc, const Receiver* rc, const RS(C
         // seed 3) it cut 1070 of 19780 solutions (5.4 %) on 6.6 % of the pixels and removed
         // 7.1 % of the caustic energy, while the brightest pixel only fell from 6.47 to 5.53;
         // on the single-scatter `ring` (60x45, 16 spp) it cut 1 solution in 27143 (0.18 % of
-        // the energy). So chains are left unclamped, and keep the fold's unbounded variance: on
-        // slab at 32x18 (seed 0, 256 spp) one chain sample in 147 k made a pixel of 88.8 beside
-        // a next brightest of 3.1 and doubled the image's caustic energy. render.outliers=reweight
-        // is the consistent remedy for that.
+        // the energy). So chains are left unclamped. (The one outlier bench/bias.py met on slab,
+        // a pixel of 88.8 beside a next brightest of 3.1 at 32x18, 256 spp, seed 0, is a
+        // path-traced caustic sample, outside SMS: neither this clamp nor reweight sees it.)
         const RS(MVertex)* v = &ch->v[0];
         vec3 d01 = rc->x0 - RS(r3_to_f3)(v->p);
         float r2 = v3_len2(d01);
