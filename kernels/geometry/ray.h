@@ -13,7 +13,8 @@
 
 // p moved along the geometric normal ng (unit, either orientation) toward the side that the new
 // direction d leaves into.
-inline vec3 offset_ray_origin(vec3 p, vec3 ng, vec3 d) {
-    vec3 off = ng * (v3_max_abs(p) * RAY_OFFSET_REL);
+inline vec3 offset_ray_origin_rel(vec3 p, vec3 ng, vec3 d, float rel) {
+    vec3 off = ng * (v3_max_abs(p) * rel);
     return v3_dot(d, ng) < 0.0f ? p - off : p + off;
 }
+inline vec3 offset_ray_origin(vec3 p, vec3 ng, vec3 d) { return offset_ray_origin_rel(p, ng, d, RAY_OFFSET_REL); }
