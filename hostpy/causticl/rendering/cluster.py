@@ -216,9 +216,10 @@ def _check_still(spp, time, checkpoint) -> None:
 
 
 def _load_resume(resume, scene, method, seed, spp, flags):
-
+    # The same identity a local render checks, content included, so a resume on the cluster
+    # refuses a checkpoint of another scene or other parameters just as a local one does.
     features = derive_features(scene, method, caustics_layer=flags["caustics_layer"], walk_fp64=flags["walk_fp64"])
-    ident = {"scene": scene.name, "method": method, "seed": int(seed), "width": scene.width, "height": scene.height, "features": features.names}
+    ident = ckpt.render_identity(scene, method, int(seed), features.names)
     film_state, integ_state, _ = ckpt.load(resume, ident)
     if int(film_state["spp"]) > spp:
         raise InputError(f"--resume: {resume} already holds {film_state['spp']} spp, more than the {spp} asked for")
