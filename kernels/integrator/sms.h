@@ -63,13 +63,15 @@ typedef struct {
 #define SMS_STAT_REUSE_REQUESTS 21  // phase 2: requests seen
 #define SMS_STAT_REUSE_STARTS 22    // phase 2: distinct starts gathered (the trials)
 #define SMS_STAT_REUSE_EMPTY 23     // phase 2: requests whose range had no record (no walk)
-#define SMS_STAT_REUSE_DROPPED 24   // phase 1: records beyond a pixel's scratch capacity
+#define SMS_STAT_REUSE_DROPPED 24   // records beyond a pixel's scratch capacity (phase 1, phase 2's fresh ones)
 #define SMS_STAT_TOO_DEEP 25        // solutions whose path would exceed max_depth (not summed)
 #define SMS_STAT_DUPLICATES 26      // walks stopped on a solution the estimate already held
 #define SMS_STAT_DUPLICATE_ITERATIONS 27  // the Newton iterations of those walks
 #define SMS_STAT_WEIGHT_FULL 28     // float bits: luminance of the estimates without the clamp
 #define SMS_STAT_WEIGHT_REMOVED 29  // float bits: luminance of what the clamp removed
-#define SMS_STATS_N 30
+#define SMS_STAT_EXPLORE_WALKS 30      // phase 2: walks of the fresh trials (in walks too)
+#define SMS_STAT_EXPLORE_ITERATIONS 31  // the Newton iterations of those walks
+#define SMS_STATS_N 32
 
 // Distinct solutions one biased estimate can hold; beyond it new solutions are not summed
 // (counted as SMS_STAT_SOLUTIONS overflow by the host: solutions > capacity never happens

@@ -154,13 +154,22 @@ __kernel void reuse_record(SCENE_ARGS, __global const SMSRequest* requests, int 
 }
 
 // Phase 2. reuse_size: side of the reuse range in pixels (a power of two; 1 = own pixel only).
+// explore_trials: fresh trials per caster and request (biased SMS trials from a random point of
+// the caster) beside the recorded starts. fresh / fresh_counts: where the solutions this launch
+// found that the pixel's own records do not lead to are written (REUSE_SCRATCH per pixel) when
+// record_fresh is set; the host merges them into the pixel's records for the next launch
+// (progressive reuse). A solution that an own record leads to is walked first, so it is never
+// fresh: own starts come first in the list.
 __kernel void reuse_pass(SCENE_ARGS, __global const SMSRequest* requests, int slots, __global const SMSConfig* cfg, __global const float4* pool,
-                         __global const int* offsets, __global const int* counts, int reuse_size, float dedup_threshold, __global float4* out_rgb,
-                         __global int* out_nonfinite, PASS_CAUSTIC_ARG PASS_CLAMPED_ARG PASS_CASCADE_ARG __global int* sms_stats, int4 tile, uint seed) {
+                         __global const int* offsets, __global const int* counts, int reuse_size, float dedup_threshold, int explore_trials,
+                         int record_fresh, __global float4* fresh_out, __global int* fresh_counts, __global float4* out_rgb, __global int* out_nonfinite,
+                         PASS_CAUSTIC_ARG PASS_CLAMPED_ARG PASS_CASCADE_ARG __global int* sms_stats, int4 tile, uint seed) {
     int gid = get_global_id(0);
     if (gid >= tile.z * tile.w) return;
     SCENE_INIT(sc);
     WalkConfig wc = walk_config(&sc, cfg);
+    // An exploring trial starts anywhere on the caster: it gets the full budget of biased SMS.
+    WalkConfig explore = wc;
     // A walk that starts at a recorded vertex converges in a few steps or not at all.
     wc.max_iterations = cfg->reuse_max_iterations;
     int st[SMS_STATS_N];
@@ -170,6 +179,10 @@ __kernel void reuse_pass(SCENE_ARGS, __global const SMSRequest* requests, int sl
     int px = pixel % w, py = pixel / w;
     int bx = px / reuse_size * reuse_size, by = py / reuse_size * reuse_size;
     int ex = min(bx + reuse_size, w), ey = min(by + reuse_size, h);
+    bool progressive = record_fresh != 0;
+    // The solutions this launch found that the pixel's records did not lead to, as records.
+    float4 fresh[REUSE_SCRATCH];
+    int nfresh = 0, fresh_dropped = 0;
     vec3 sum = v3s(0.0f);
     PixelTally tally;
     tally_init(&tally);
@@ -177,24 +190,33 @@ __kernel void reuse_pass(SCENE_ARGS, __global const SMSRequest* requests, int sl
         __global const SMSRequest* rq = &requests[gid * slots + r];
         if (rq->material < 0) continue;
         Receiver rc = receiver_from_request(rq);
-        // Gather the range's records of this depth, distinct as seen from this shading point.
+        // Gather the records of this depth: the pixel's own first, all of them (its pool records,
+        // then this launch's fresh ones), then the range's, distinct as seen from this shading
+        // point. Own records are not de-duplicated: two distinct solutions closer than the
+        // threshold would merge into one start, the other would be found fresh at every sample
+        // and fill the pixel's records with copies of itself.
         float4 starts[REUSE_MAX_STARTS];
         int nstart = 0;
+        int off = offsets[pixel];
+        for (int j = 0; j < counts[pixel] && nstart < REUSE_MAX_STARTS; ++j)
+            if (rec_depth(pool[off + j]) == rc.depth0) starts[nstart++] = pool[off + j];
+        for (int j = 0; j < nfresh && nstart < REUSE_MAX_STARTS; ++j)
+            if (rec_depth(fresh[j]) == rc.depth0) starts[nstart++] = fresh[j];
+        int nown = nstart;
         for (int qy = by; qy < ey; ++qy)
             for (int qx = bx; qx < ex; ++qx) {
                 int q = qy * w + qx;
-                int off = offsets[q];
+                if (q == pixel) continue;
+                int qoff = offsets[q];
                 for (int j = 0; j < counts[q]; ++j) {
-                    float4 rec = pool[off + j];
+                    float4 rec = pool[qoff + j];
                     if (rec_depth(rec) == rc.depth0) record_list_add(starts, &nstart, REUSE_MAX_STARTS, rec, rc.x0, dedup_threshold);
                 }
             }
         stat_add(st, SMS_STAT_REUSE_REQUESTS, 1);
-        stat_add(st, SMS_STAT_REUSE_STARTS, nstart);  // the trials this request gets
-        if (nstart == 0) {
-            stat_add(st, SMS_STAT_REUSE_EMPTY, 1);  // no records in the range: no walk at all
-            continue;
-        }
+        stat_add(st, SMS_STAT_REUSE_STARTS, nstart);  // the recorded starts this request walks
+        if (nstart == 0) stat_add(st, SMS_STAT_REUSE_EMPTY, 1);
+        if (nstart == 0 && explore_trials == 0) continue;  // no records in the range: no walk at all
         Rng rng = request_rng(rq, seed);
         LightPoint lp = sms_light_point(&sc, &rng);
         if (!lp.valid) continue;
@@ -203,13 +225,18 @@ __kernel void reuse_pass(SCENE_ARGS, __global const SMSRequest* requests, int sl
         // Most starts of a range are the same solution seen from neighbouring pixels: their walks
         // stop as soon as Newton predicts one this request already holds.
         wc.known = &set;
+        explore.known = &set;
         vec3 est = v3s(0.0f), removed = v3s(0.0f);
         // One offset normal per caster and request, drawn when the caster is first met.
         int offset_caster[REUSE_OFFSETS];
         CasterOffset offsets_drawn[REUSE_OFFSETS];
         int noff = 0;
-        for (int j = 0; j < nstart; ++j) {
-            int c = rec_shape(starts[j]);
+        int ncasters = sc.consts->num_shapes;
+        // The recorded starts, then explore_trials fresh trials on every caster.
+        for (int j = 0; j < nstart + ncasters * explore_trials; ++j) {
+            bool recorded = j < nstart;
+            int c = recorded ? rec_shape(starts[j]) : (j - nstart) / explore_trials;
+            if (!recorded && !(sc.surf.shapes[c].flags & SHAPE_CASTER)) continue;
             int o = -1;
             for (int q = 0; q < noff; ++q)
                 if (offset_caster[q] == c) o = q;
@@ -221,9 +248,19 @@ __kernel void reuse_pass(SCENE_ARGS, __global const SMSRequest* requests, int sl
             CasterOffset co = offsets_drawn[o];
             RS(Chain) ch;
             bool seed_ok;
-            vec3 d0 = v3_normalize(v3_from4(starts[j]) - rc.x0);
-            if (sms_walk_from(&sc, &rc, d0, c, co.m, lp.p, &wc, false, &rng, &ch, st, &seed_ok) != WALK_OK) continue;
+            vec3 d0 = recorded ? v3_normalize(v3_from4(starts[j]) - rc.x0) : trial_direction(&sc, &rc, c, lp.p, false, &rng);
+            int walks0 = st[SMS_STAT_WALKS], it0 = st[SMS_STAT_ITERATIONS];
+            int e = sms_walk_from(&sc, &rc, d0, c, co.m, lp.p, recorded ? &wc : &explore, !recorded, &rng, &ch, st, &seed_ok);
+            if (!recorded) {
+                stat_add(st, SMS_STAT_EXPLORE_WALKS, st[SMS_STAT_WALKS] - walks0);
+                stat_add(st, SMS_STAT_EXPLORE_ITERATIONS, st[SMS_STAT_ITERATIONS] - it0);
+            }
+            if (e != WALK_OK) continue;
             if (!solution_set_add(&set, chain_direction(&rc, &ch), ch.k, wc.uniqueness, chain_resolution(&rc, &ch))) continue;
+            if (progressive && j >= nown) {
+                float4 rec = v4_from3(RS(r3_to_f3)(ch.v[0].p), as_float(rec_pack(c, rc.depth0, ch.k, 0)));
+                if (!record_list_add(fresh, &nfresh, REUSE_SCRATCH, rec, rc.x0, dedup_threshold)) fresh_dropped += 1;
+            }
             vec3 rm;
             est += solution_contribution(&sc, &rc, &ch, &lp, &co, &wc, st, &rm);
             removed += rm;
@@ -236,6 +273,11 @@ __kernel void reuse_pass(SCENE_ARGS, __global const SMSRequest* requests, int sl
 #ifdef CAUSTICS_LAYER
     out_caustic[gid] = out_caustic[gid] + v4_from3(sum, 0.0f);
 #endif
+    if (progressive) {
+        for (int j = 0; j < nfresh; ++j) fresh_out[gid * REUSE_SCRATCH + j] = fresh[j];
+        fresh_counts[gid] = nfresh;
+        st[SMS_STAT_REUSE_DROPPED] += fresh_dropped;
+    }
     tally_write(&tally, gid, TALLY_CLAMPED, TALLY_CASCADES);
     tally_stats(&tally, st);
     for (int i = 0; i < SMS_STATS_N; ++i) sms_stats[gid * SMS_STATS_N + i] = st[i];

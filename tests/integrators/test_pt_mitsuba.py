@@ -20,7 +20,8 @@ SCENES = {
 }
 
 
-@pytest.mark.parametrize("name", sorted(SCENES))
+# box and rough-plane run in the slow set: the other two cover the same kernels at lower cost.
+@pytest.mark.parametrize("name", [pytest.param(n, marks=pytest.mark.slow) if n in ("box", "rough-plane") else n for n in sorted(SCENES)])
 def test_pt_agrees_with_mitsuba(name, cl_device):
     w, h, params = SCENES[name]
     path = REPO / "scenes" / f"{name}.xml"

@@ -88,21 +88,36 @@ def test_reuse_records_contain_sms_solutions(ring_scene):
     assert contained >= 0.95 * checked, (contained, checked)
 
 
-def test_reuse_walks_only_where_records_are(ring_scene):
-    r = render(ring_scene, method="reuse", spp=2, progress=False)
+def test_reuse_walks_only_where_records_are():
+    sc = load_scene("ring", width=W, height=H, **{"reuse.progressive": False})
+    r = render(sc, method="reuse", spp=2, progress=False)
     m, ru = r.stats["manifold"], r.stats["reuse"]
-    # Every phase-2 walk started from a gathered record: walks + seeds that missed the caster
-    # equal the starts, and requests whose range had no record started nothing.
+    # Without progressive records every phase-2 walk started from a gathered record: walks +
+    # seeds that missed the caster equal the starts, and requests whose range had no record
+    # started nothing.
     starts = round(ru["trials_mean"] * ru["requests"])
     assert m["walks"] + m["seed_failures"] == starts
+    assert m["explore_walks"] == 0 and ru["records_fresh"] == 0
     assert 0 < ru["requests_without_records"] < ru["requests"]
+    assert r.stats["nonfinite_samples"] == 0
+
+
+def test_progressive_reuse_explores_once_per_request_and_caster(ring_scene):
+    r = render(ring_scene, method="reuse", spp=2, progress=False)
+    m, ru = r.stats["manifold"], r.stats["reuse"]
+    # One caster, one fresh trial per request: the fresh walks (and the seeds of them that
+    # missed it) are at most the requests; the rest of the walks started from records.
+    assert 0 < m["explore_walks"] <= ru["requests"]
+    starts = round(ru["trials_mean"] * ru["requests"])
+    assert m["walks"] - m["explore_walks"] <= starts
+    assert ru["progressive"] and ru["records_fresh"] > 0
     assert r.stats["nonfinite_samples"] == 0
 
 
 def test_reuse_needs_fewer_iterations_than_sms(ring_scene):
     sms = render(ring_scene, method="sms", spp=2, progress=False).stats["manifold"]
     reuse = render(ring_scene, method="reuse", spp=2, progress=False).stats["manifold"]
-    assert reuse["newton_iterations_mean"] < sms["newton_iterations_mean_stage2"]
+    assert reuse["newton_iterations_mean_recorded"] < sms["newton_iterations_mean_stage2"]
     # Also without the walks stopped early on a solution already found.
     assert reuse["stopped_as_duplicate"] > 0
     assert reuse["newton_iterations_mean_completed"] < sms["newton_iterations_mean_stage2"]

@@ -21,7 +21,7 @@ def _images(results):
     return [r.image.astype(np.float64) for r in results]
 
 
-@pytest.mark.parametrize("name", ["gold-ring", "rough-plane"])
+@pytest.mark.parametrize("name", [pytest.param("gold-ring", marks=pytest.mark.slow), "rough-plane"])
 def test_unbiased_sms_agrees_with_pt(name):
     scene = load_scene(REPO / "scenes" / f"{name}.xml", width=W, height=H)
     sms = _runs(scene, "sms-unbiased", 24, 100)

@@ -56,6 +56,7 @@ def test_moving_light_every_record_is_solved_again():
     """With the light moving, the previous frame's records are only starting points: every start
     of frame k + 1 runs a fresh Newton solve (walks + seeds that missed = starts)."""
     sc = _moving_light(_ring(32, 24))
+    sc.reuse.progressive = False  # no fresh trials: every walk starts from a record
     st = render_sequence(sc, 3, method="reuse", temporal=True, spp=2, progress=False)
     for s in st[1:]:
         m, r = s["manifold"], s["reuse"]

@@ -486,7 +486,7 @@ def test_normalmap_constraint_at_texel_boundaries(rng):
             assert np.abs(sides[0] - sides[1]).max() > 100 * NM_REL_TOL * scale  # the jump is real
 
 
-@pytest.mark.parametrize("twostage", [False, True])
+@pytest.mark.parametrize("twostage", [pytest.param(False, marks=pytest.mark.slow), True])
 def test_normalmap_walks(twostage, rng):
     """Walks on the high-frequency map, from random seeds and from seeds on texel boundaries:
     each converges to a true solution (by the reference's constraint) or fails with a counted

@@ -464,7 +464,7 @@ def check_against_reference(o, d, got_t, got_p, ref_t, ref_p, tris, analytic, sc
 TRANSFORMS = {"identity": (1.0, 0.0), "translated_1e4": (1.0, 1e4), "scaled_1e-3": (1e-3, 0.0), "scaled_1e3": (1e3, 0.0)}
 
 
-@pytest.mark.parametrize("transform", list(TRANSFORMS))
+@pytest.mark.parametrize("transform", [pytest.param(t, marks=pytest.mark.slow) if t.startswith("scaled") else t for t in TRANSFORMS])
 def test_mesh_closest_and_any_hit_match_float64(cl_env, transform):
     rng = np.random.default_rng(1)
     scale, shift = TRANSFORMS[transform]
@@ -509,6 +509,7 @@ def test_closed_mesh_is_watertight(cl_env):
     assert np.isfinite(t_any).all()
 
 
+@pytest.mark.slow
 def test_large_mesh_matches_float64(cl_env):
     """A deep tree (80k triangles): a sample of rays against the brute-force reference."""
     rng = np.random.default_rng(3)

@@ -95,6 +95,7 @@ def _local_frames(sc, start, n, **kw):
     return out
 
 
+@pytest.mark.slow
 @needs_dask
 def test_sequence_in_chunks_equals_local_runs_of_the_chunks(local_cluster, tmp_path):
     from causticl.imageio import read_image

@@ -149,7 +149,8 @@ def test_plane_floor_texture_uv_scale_when_present(tmp_path):
     """With the photo texture present the floor is a bitmap with Mitsuba's to_uv scale 40."""
     shutil.copy(REF / "plane_sms.xml", tmp_path)
     (tmp_path / "textures").mkdir()
-    (tmp_path / "textures" / "normalmap_gaussian.exr").symlink_to(REF / "textures" / "normalmap_gaussian.exr")
+    # A copy, not a link: a link to a file outside the scene's folder is refused as leaving it.
+    shutil.copy(REF / "textures" / "normalmap_gaussian.exr", tmp_path / "textures")
     write(tmp_path, TILES, "stand-in: only its existence is checked at load time")
     s = load_scene(tmp_path / "plane_sms.xml")
     tex = s.materials[next(sh for sh in s.shapes if sh.receiver).material].reflectance
@@ -229,7 +230,7 @@ def test_slab_without_plane_1_matches_reference_files(tmp_path):
     start = text.index('    <shape type="obj">\n        <string name="filename" value="meshes/plane_1.obj"/>')
     end = text.index("</shape>", start) + len("</shape>")
     write(tmp_path, "slab.xml", text[:start] + text[end:])
-    (tmp_path / "meshes").symlink_to(REF / "meshes")
+    shutil.copytree(REF / "meshes", tmp_path / "meshes")
     s = load_scene(tmp_path / "slab.xml", missing_textures="gray")
     cam = s.camera
     np.testing.assert_allclose(cam.origin, [3.009, 3.606, 2.395], atol=0.0005)

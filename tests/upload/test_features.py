@@ -302,6 +302,7 @@ def _tree(path: Path) -> tuple[int, int]:
     return len(files), sum(p.stat().st_size for p in files)
 
 
+@pytest.mark.slow
 def test_warm_then_cache_info_and_clear(tmp_path):
     """A cold `warm` compiles and fills both caches (programs, PoCL native code); a second one
     finds everything cached; `cache info` reports what is on disk; `cache clear` empties it."""

@@ -250,6 +250,10 @@ class PassIntegrator:
         """Device memory allocated during the render beyond the pass plan (the reuse pools)."""
         return 0
 
+    # Keys of state() that belong to one session and do not add up over sessions (a resume on
+    # another number of devices leaves them out).
+    per_session_state: tuple[str, ...] = ()
+
     def state(self) -> dict:
         """The method's counters, for checkpoints (the film holds the image)."""
         return {}

@@ -2,8 +2,16 @@
 low sample rate; phase 2 starts the manifold walks of every pixel from the records of its reuse
 range (kernels/passes/reuse.cl). Records of the previous frame can be merged in (temporal reuse).
 
-The record pool is packed on the host after phase 1 (each chunk's per-pixel scratch is read
-back and compacted), so its size is the number of records found, not a per-pixel worst case."""
+Progressive reuse (reuse.progressive, on by default): every phase-2 launch also makes
+reuse.explore_trials fresh trials per caster, and the solutions a pixel finds that its own
+records do not lead to join its records for the next launch. A pixel's record set then grows
+with its samples, up to reuse.max_records, so the sum over the distinct solutions it knows
+approaches the sum over all of them: the estimator converges to the unbiased image as spp grows,
+where a fixed phase 1 keeps the bias of the solutions it missed (docs/architecture.md,
+"Progressive reuse").
+
+The record pool is packed on the host (each chunk's per-pixel scratch is read back and merged in
+pixel order), so its size is the number of records found, not a per-pixel worst case."""
 
 from __future__ import annotations
 
@@ -31,9 +39,9 @@ REUSE_SCRATCH = 16
 RECORD_BYTES = 16
 # Phase 1 draws its samples from its own streams, so phase 2's samples stay independent of them.
 PHASE1_SEED_SALT = 0x6A09E667
-# A sequence's record pool holds this many times the first frame's records (plus one per pixel):
-# temporal merging adds the previous frame's records to each frame's own.
-TEMPORAL_POOL_HEADROOM = 3
+# A pool that must grow takes this much more than it needs: progressive reuse adds records at
+# every launch, and one reallocation per launch would copy the whole pool each time.
+POOL_GROWTH = 1.5
 
 
 @register_integrator("reuse")
@@ -41,6 +49,7 @@ class ReuseIntegrator(SMSIntegrator):
     entries = ["passes/pt.cl", "passes/reuse.cl"]
     # A tile's path records live on the device that recorded them.
     needs_static_tiles = True
+    per_session_state = ("records", "record_counts")
 
     def __init__(self, ctx, queue, program, devscene, features, scene):
         rp = scene.reuse
@@ -50,8 +59,14 @@ class ReuseIntegrator(SMSIntegrator):
             raise InputError(f"reuse.phase1_spp: {rp.phase1_spp} must be at least 1")
         if not 1 <= rp.temporal_phase1_spp <= rp.phase1_spp:
             raise InputError(f"reuse.temporal_phase1_spp: {rp.temporal_phase1_spp} must be between 1 and reuse.phase1_spp ({rp.phase1_spp})")
+        if rp.max_records < 1:
+            raise InputError(f"reuse.max_records: {rp.max_records} must be at least 1")
+        if rp.explore_trials < 0:
+            raise InputError(f"reuse.explore_trials: {rp.explore_trials} must not be negative")
         self.phase1_spp = int(rp.phase1_spp)
         self.temporal_phase1_spp = int(rp.temporal_phase1_spp)
+        self.progressive = bool(rp.progressive)
+        self.max_records = int(rp.max_records)
         super().__init__(ctx, queue, program, devscene, features, scene)
         mf = cl.mem_flags
         n = self.num_pixels
@@ -65,15 +80,17 @@ class ReuseIntegrator(SMSIntegrator):
         self.counts = cl.Buffer(ctx, mf.READ_WRITE, 4 * n)
         self.host_offsets = np.zeros(n, np.int32)
         self.host_counts = np.zeros(n, np.int32)
+        self.host_records = np.zeros((0, 4), np.float32)
         self.phase1_totals = np.zeros(SMS_STATS_N, np.float64)
         self.stored = 0
-        self.records_truncated = 0
+        self.records_fresh = 0  # records progressive reuse added this frame
+        self.records_capped = 0  # records left out because their pixel held reuse.max_records
+        self.prev_stored = 0
         self.record_kernel = program.kernel("reuse_record")
         self.reuse_kernel = program.kernel("reuse_pass")
         self._records_ready = False  # phase 1 has run for this frame (frame_ready)
-        # Temporal reuse: the previous frame's pool, offsets and counts (double-buffered with the
-        # current ones), and a pool capacity fixed at the first frame so that device memory does
-        # not grow over a sequence.
+        # Temporal reuse: the previous frame's (pool, offsets, counts, capacity), double-buffered
+        # with the current ones.
         self.temporal = False
         self.prev = None
         self.frames_done = 0
@@ -95,15 +112,16 @@ class ReuseIntegrator(SMSIntegrator):
     def new_frame(self, scene, devscene) -> None:
         super().new_frame(scene, devscene)
         self.phase1_totals[:] = 0
-        self.records_truncated = 0
+        self.records_fresh = self.records_capped = 0
         if self.temporal and self._records_ready:
-            cur = (self.pool, self.offsets, self.counts, self.host_offsets.copy(), self.host_counts.copy())
+            cur = (self.pool, self.offsets, self.counts, self.pool_capacity)
+            self.prev_stored = max(self.stored, 1)
             if self.prev is None:
                 mf = cl.mem_flags
                 n = self.num_pixels
-                self.prev = (cl.Buffer(self.ctx, mf.READ_WRITE, self.pool_capacity * RECORD_BYTES), cl.Buffer(self.ctx, mf.READ_WRITE, 4 * n), cl.Buffer(self.ctx, mf.READ_WRITE, 4 * n), None, None)
+                self.prev = (None, cl.Buffer(self.ctx, mf.READ_WRITE, 4 * n), cl.Buffer(self.ctx, mf.READ_WRITE, 4 * n), 0)
             # Swap: this frame's pool becomes the previous one, the old previous buffers are reused.
-            self.pool, self.offsets, self.counts = self.prev[0], self.prev[1], self.prev[2]
+            self.pool, self.offsets, self.counts, self.pool_capacity = self.prev
             self.prev = cur
         self._records_ready = False
 
@@ -132,11 +150,23 @@ class ReuseIntegrator(SMSIntegrator):
         super().prime_tile(tile)
         self.host_counts[:] = 0
         self.host_offsets[:] = 0
+        self.host_records = np.zeros((0, 4), np.float32)
         self.phase1_totals[:] = 0
         self.pool, self.pool_capacity, self.stored = None, 0, 0
+        self.records_fresh = self.records_capped = 0
         self._records_ready = False
 
     # ---- phase 1 ----
+    def _read_scratch(self, tile) -> tuple[np.ndarray, np.ndarray]:
+        """The records a launch left in the per-pixel scratch of `tile`: (records, pixels)."""
+        count = tile.count
+        cl.enqueue_copy(self.queue, self.host_scratch_counts[:count], self.scratch_counts)
+        cl.enqueue_copy(self.queue, self.host_scratch[:count], self.scratch)
+        self.queue.finish()
+        c = self.host_scratch_counts[:count]
+        mask = np.arange(REUSE_SCRATCH)[None, :] < c[:, None]
+        return self.host_scratch[:count][mask], np.repeat(tile.pixels(self.scene.width), c)
+
     def _record_tile(self, tile, seed: int) -> tuple[np.ndarray, np.ndarray]:
         count = tile.count
         p1_seed = np.uint32(seed ^ PHASE1_SEED_SALT)
@@ -147,20 +177,14 @@ class ReuseIntegrator(SMSIntegrator):
         args = [self.requests, np.int32(slots), self.config, np.float32(self.scene.reuse.dedup_threshold), *prev]
         args += [np.int32(self.scene.reuse.max_age), self.scratch, self.scratch_counts, self.stats_buf, tile.vec(), p1_seed]
         self.record_kernel(self.queue, (tile.global_size,), (LOCAL_SIZE,), *self.devscene.args, *args)
-        cl.enqueue_copy(self.queue, self.host_scratch_counts[:count], self.scratch_counts)
-        cl.enqueue_copy(self.queue, self.host_scratch[:count], self.scratch)
         cl.enqueue_copy(self.queue, self.host_stats[:count], self.stats_buf)
-        self.queue.finish()
+        records = self._read_scratch(tile)
         self.phase1_totals += sum_stats(self.host_stats[:count])
-        c = self.host_scratch_counts[:count]
-        pixels = tile.pixels(self.scene.width)
-        self.host_counts[pixels] = c
-        mask = np.arange(REUSE_SCRATCH)[None, :] < c[:, None]
-        return self.host_scratch[:count][mask], np.repeat(pixels, c)
+        return records
 
     def previous_pool_args(self) -> list:
         """The previous frame's pool for temporal reuse, or placeholders with use_prev = 0."""
-        if self.temporal and self.prev is not None:
+        if self.temporal and self.prev is not None and self.prev[0] is not None:
             return [self.prev[0], self.prev[1], self.prev[2], np.int32(1)]
         return [self.counts, self.offsets, self.counts, np.int32(0)]
 
@@ -168,50 +192,72 @@ class ReuseIntegrator(SMSIntegrator):
         """Phase 1 over `tiles` (default: the whole frame); the pool is packed in pixel order."""
         tiles = self.tiles() if tiles is None else tiles
         self.host_counts[:] = 0
-        recs, pix = [], []
+        self.host_records = np.zeros((0, 4), np.float32)
         for tile in tiles:
-            r, p = self._record_tile(tile, seed)
-            recs.append(r)
-            pix.append(p)
-        records = np.concatenate(recs) if recs else np.zeros((0, 4), np.float32)
-        order = np.argsort(np.concatenate(pix) if pix else np.zeros(0, np.int64), kind="stable")
-        records = records[order]
-        self.host_offsets[:] = np.concatenate([[0], np.cumsum(self.host_counts)[:-1]]).astype(np.int32)
-        self.stored = len(records)
-        self.host_records = records  # (stored, 4): what phase 2 reads, kept for inspection
-        self.upload_pool(records)
+            self._merge(*self._record_tile(tile, seed))
+        self.stored = len(self.host_records)
+        self.upload_pool()
         self._records_ready = True
 
-    def upload_pool(self, records: np.ndarray) -> None:
-        mf = cl.mem_flags
-        need = max(len(records), 1)
-        if self.pool is None:
-            # A sequence keeps the first frame's capacity, with headroom for the records temporal
-            # merging adds; a still gets exactly what it found.
-            self.pool_capacity = need if not self.temporal else TEMPORAL_POOL_HEADROOM * need + self.num_pixels
+    def _merge(self, records: np.ndarray, pixels: np.ndarray) -> int:
+        """Adds records (in pixel order) to the host pool, at most max_records per pixel; returns
+        how many were added. A pixel's old records come first, then the new in their order."""
+        if not len(records):
+            return 0
+        uniq, first, per = np.unique(pixels, return_index=True, return_counts=True)
+        room = np.clip(self.max_records - self.host_counts[uniq], 0, None)
+        take = np.minimum(per, room)
+        rank = np.arange(len(pixels)) - np.repeat(first, per)
+        keep = rank < np.repeat(take, per)
+        self.records_capped += int(len(pixels) - keep.sum())
+        old_pixels = np.repeat(np.arange(self.num_pixels), self.host_counts)
+        all_pixels = np.concatenate([old_pixels, pixels[keep]])
+        order = np.argsort(all_pixels, kind="stable")
+        self.host_records = np.concatenate([self.host_records, records[keep]])[order]
+        self.host_counts[uniq] += take.astype(np.int32)
+        self.host_offsets[:] = np.concatenate([[0], np.cumsum(self.host_counts)[:-1]]).astype(np.int32)
+        return int(keep.sum())
+
+    def upload_pool(self) -> None:
+        need = max(len(self.host_records), 1)
+        if self.pool is None or need > self.pool_capacity:
+            # A still that never grows gets exactly what phase 1 found; growth takes headroom.
+            grow = self.progressive or self.temporal
+            self.pool_capacity = int(need * POOL_GROWTH) if grow and self.pool is not None else need
             self.pool = self._pool_buffer(self.pool_capacity)
-        elif need > self.pool_capacity:
-            if self.temporal:
-                records = self._truncate(records)
-            else:
-                self.pool_capacity = need
-                self.pool = self._pool_buffer(self.pool_capacity)
-        if len(records):
-            cl.enqueue_copy(self.queue, self.pool, np.ascontiguousarray(records, np.float32))
+        if len(self.host_records):
+            cl.enqueue_copy(self.queue, self.pool, np.ascontiguousarray(self.host_records, np.float32))
         cl.enqueue_copy(self.queue, self.offsets, self.host_offsets)
         cl.enqueue_copy(self.queue, self.counts, self.host_counts)
         self.queue.finish()
 
     # ---- phase 2 ----
+    def launch_spp(self) -> int:
+        # Progressive records are merged after every launch; one sample per launch makes the
+        # image independent of how the samples are grouped into passes (a resumed, a cluster and
+        # a split render see the same records at every sample).
+        return 1 if self.progressive else super().launch_spp()
+
     def estimate(self, tile, spp: int, seed: int) -> None:
         rp = self.scene.reuse
+        explore = int(rp.explore_trials) if self.progressive else 0
         args = [self.requests, np.int32(spp * SMS_REQUESTS_PER_SAMPLE), self.config, self.pool, self.offsets, self.counts]
-        args += [np.int32(rp.size), np.float32(rp.dedup_threshold), self.out_rgb, self.out_nonfinite]
+        args += [np.int32(rp.size), np.float32(rp.dedup_threshold), np.int32(explore), np.int32(1 if self.progressive else 0)]
+        args += [self.scratch, self.scratch_counts, self.out_rgb, self.out_nonfinite]
         if self.caustics:
             args.append(self.out_caustic)
         args += self.sms_out_args()
         args += [self.stats_buf, tile.vec(), np.uint32(seed)]
         self.reuse_kernel(self.queue, (tile.global_size,), (LOCAL_SIZE,), *self.devscene.args, *args)
+        if self.progressive:
+            # The next launch starts from the grown records. A tile's ranges lie in the tile, so
+            # no other tile reads them: the result does not depend on the tiles' order or on how
+            # the frame is split among devices.
+            added = self._merge(*self._read_scratch(tile))
+            if added:
+                self.records_fresh += added
+                self.stored = len(self.host_records)
+                self.upload_pool()
 
     def run_pass(self, film, tiles, sample_offset, spp, seed, until=None):
         if not self._records_ready:
@@ -221,27 +267,45 @@ class ReuseIntegrator(SMSIntegrator):
     def _pool_buffer(self, capacity: int) -> cl.Buffer:
         """The record pool, sized only after phase 1 has counted the records: checked against the
         device's limits like the planned buffers."""
-        check_plan([("reuse.pool", capacity * RECORD_BYTES)], self.program.device, [("reuse.previous_pool", capacity * RECORD_BYTES if self.prev else 0)])
+        prev = self.prev[3] if self.prev else 0
+        check_plan([("reuse.pool", capacity * RECORD_BYTES)], self.program.device, [("reuse.previous_pool", prev * RECORD_BYTES)])
         return cl.Buffer(self.ctx, cl.mem_flags.READ_WRITE, capacity * RECORD_BYTES)
 
-    def _truncate(self, records: np.ndarray) -> np.ndarray:
-        """Keeps the records that fit the fixed pool, pixel by pixel in order (counted)."""
-        cap = self.pool_capacity
-        keep = np.clip(cap - self.host_offsets, 0, self.host_counts)
-        self.records_truncated += int((self.host_counts - keep).sum())
-        # The pool is packed pixel by pixel: a record's index within its pixel decides.
-        within = np.arange(len(records)) - np.repeat(self.host_offsets, self.host_counts)
-        mask = within < np.repeat(keep, self.host_counts)
-        self.host_counts[:] = keep
-        self.host_offsets[:] = np.concatenate([[0], np.cumsum(keep)[:-1]]).astype(np.int32)
-        return records[mask]
-
     def storage_bytes(self) -> int:
-        pools = 2 if self.prev is not None else 1
-        return pools * (self.pool_capacity * RECORD_BYTES + 8 * self.num_pixels)
+        """What the records take (this frame's and the previous frame's pool, offsets and counts);
+        the allocation's growth headroom is dynamic_bytes's."""
+        prev = self.prev_stored if self.prev else 0
+        return (max(self.stored, 1) + prev) * RECORD_BYTES + 8 * self.num_pixels * (2 if self.prev else 1)
 
     def dynamic_bytes(self) -> int:
-        return self.pool_capacity * RECORD_BYTES * (2 if self.prev is not None else 1)
+        prev = self.prev[3] if self.prev else 0
+        return (self.pool_capacity + prev) * RECORD_BYTES
+
+    def state(self) -> dict:
+        """The counters and, for progressive reuse, the records found so far: a resumed render
+        starts its next launch from the same records as the uninterrupted one."""
+        out = super().state()
+        if self._records_ready:
+            counters = np.array([self.records_fresh, self.records_capped], np.int64)
+            out.update(records=self.host_records.copy(), record_counts=self.host_counts.copy(), phase1_totals=self.phase1_totals.copy(), record_counters=counters)
+        return out
+
+    def load_state(self, state: dict) -> None:
+        super().load_state(state)
+        recs, counts = state.get("records"), state.get("record_counts")
+        if recs is None or counts is None or len(counts) != self.num_pixels or int(np.sum(counts)) != len(recs):
+            self._records_ready = False  # phase 1 runs again at the next pass
+            return
+        self.host_records = np.asarray(recs, np.float32).reshape(-1, 4)
+        self.host_counts[:] = counts
+        self.host_offsets[:] = np.concatenate([[0], np.cumsum(self.host_counts)[:-1]]).astype(np.int32)
+        if "phase1_totals" in state:
+            self.phase1_totals[:] = state["phase1_totals"]
+        if "record_counters" in state:
+            self.records_fresh, self.records_capped = (int(v) for v in state["record_counters"])
+        self.stored = len(self.host_records)
+        self.upload_pool()
+        self._records_ready = True
 
     def method_stats_from(self, totals: np.ndarray, integrators: list) -> dict:
         t = totals
@@ -257,7 +321,11 @@ class ReuseIntegrator(SMSIntegrator):
                 "trials_mean": float(t[STAT["reuse_starts"]]) / requests if requests else 0.0,
                 "requests": requests,
                 "requests_without_records": int(t[STAT["reuse_empty"]]),
-                "records_dropped": int(p1[STAT["reuse_dropped"]]) + sum(i.records_truncated for i in integrators),
+                # Solutions a pixel's scratch had no room for, in phase 1 and phase 2, and records
+                # left out because their pixel held reuse.max_records already.
+                "records_dropped": int(p1[STAT["reuse_dropped"]] + t[STAT["reuse_dropped"]]) + sum(i.records_capped for i in integrators),
+                "progressive": self.progressive,
+                "records_fresh": int(sum(i.records_fresh for i in integrators)),
                 "temporal": self.temporal,
                 "phase1": manifold_stats(p1),
             },

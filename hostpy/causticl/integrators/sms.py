@@ -27,7 +27,7 @@ structs.register(
 # The kernels' numbers (kernels/integrator/sms.h, SMS_*): tests/integrators/test_kernel_constants.py
 # has a kernel write its own values and compares them with these.
 SMS_REQUESTS_PER_SAMPLE = 2
-SMS_STATS_N = 30
+SMS_STATS_N = 32
 STAT = {
     "walks": 0,
     "successes": 1,
@@ -49,6 +49,8 @@ STAT = {
     "duplicate_iterations": 27,
     "weight_full": 28,
     "weight_removed": 29,
+    "explore_walks": 30,
+    "explore_iterations": 31,
 }
 # Slots that hold float bits (luminance sums), summed as floats; the totals are float64 for all.
 FLOAT_STATS = [STAT["weight_full"], STAT["weight_removed"]]
@@ -117,6 +119,11 @@ def manifold_stats(totals: np.ndarray) -> dict:
         # (included in walks and successes), and the iterations per walk of the others.
         "stopped_as_duplicate": int(t[STAT["duplicates"]]),
         "newton_iterations_mean_completed": _ratio(t[STAT["iterations"]] - t[STAT["duplicate_iterations"]], walks - t[STAT["duplicates"]]),
+        # Progressive reuse's fresh trials (included in walks and iterations), and the mean of
+        # the walks started from records alone (the paper's Table 1 counts those).
+        "explore_walks": int(t[STAT["explore_walks"]]),
+        "newton_iterations_mean_explore": mean("explore_iterations", "explore_walks"),
+        "newton_iterations_mean_recorded": _ratio(t[STAT["iterations"]] - t[STAT["explore_iterations"]], walks - t[STAT["explore_walks"]]),
     }
 
 
@@ -189,10 +196,14 @@ class SMSIntegrator(PassIntegrator):
         self.queue.finish()
         self.totals[:] = 0
 
+    def launch_spp(self) -> int:
+        """Path samples per pixel in one launch."""
+        return SMS_MAX_SPP_PER_LAUNCH
+
     def render_tile(self, film, tile, sample_offset, spp, seed):
         done = 0
         while done < spp:
-            n = min(SMS_MAX_SPP_PER_LAUNCH, spp - done)
+            n = min(self.launch_spp(), spp - done)
             self.enqueue_pt(tile, sample_offset + done, n, seed)
             self.estimate(tile, n, seed)
             self.read_pass(film, tile)

@@ -201,7 +201,8 @@ def merged_method_stats(results: list[dict], integ_state: dict | None = None) ->
             trials_mean=float(totals[STAT["reuse_starts"]]) / requests if requests else 0.0,
             requests=requests,
             requests_without_records=int(totals[STAT["reuse_empty"]]),
-            records_dropped=int(p1[STAT["reuse_dropped"]]) + sum(r["records_truncated"] for r in results),
+            records_dropped=int(p1[STAT["reuse_dropped"]] + totals[STAT["reuse_dropped"]]) + sum(r["records_capped"] for r in results),
+            records_fresh=sum(r["records_fresh"] for r in results),
             phase1=manifold_stats(p1),
         )
         stats["reuse"] = reuse

@@ -350,7 +350,10 @@ class _PassLoop:
         integs = self.integrators()
         if len(states) != len(integs):
             # Another number of devices: the counters are sums, so the first session takes them all.
-            total = {k: sum(np.asarray(st[k]) for st in states if k in st) for k in set().union(*states)}
+            # Per-session state that does not add up (reuse's records, one pool per device) is
+            # left out: the method makes it again (phase 1 runs at the next pass).
+            keys = [k for k in set().union(*states) if all(k in st for st in states) and len({np.shape(st[k]) for st in states}) == 1]
+            total = {k: sum(np.asarray(st[k]) for st in states) for k in keys if k not in integs[0].per_session_state}
             states = [total] + [{k: np.zeros_like(v) for k, v in total.items()} for _ in integs[1:]]
         for integ, state in zip(integs, states):
             integ.load_state(state)

@@ -252,6 +252,15 @@ class ReuseParams:
     # few steps or not at all: at 10 the plane and ring scenes keep over 99% of the solutions a
     # budget of 20 finds, for a third fewer iterations. None = sms.max_iterations.
     max_iterations: int | None = 10
+    # Progressive reuse: the solutions phase 2 finds that a pixel's records do not lead to join
+    # its records, so the record set grows with the samples and the estimate converges to the
+    # unbiased one (off: the records stay phase 1's, whose missed solutions stay missed).
+    progressive: bool = True
+    # Fresh biased-SMS trials per caster and phase-2 request: what finds the solutions no record
+    # of the range leads to yet.
+    explore_trials: int = 1
+    # Records one pixel keeps (its share of the record pool).
+    max_records: int = 32
 
 
 @dataclass
