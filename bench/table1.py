@@ -1,9 +1,12 @@
 """The paper's Table 1 for this implementation: mean Newton iterations per walk of biased SMS
 (first and second stage of the two-stage walk) and of `reuse` (its walks start at recorded
 vertices and use only the second stage), beside the paper's numbers, and walk success rates.
-`reuse` counts every walk; `reuse completed` leaves out the walks stopped at their first
-iterations because Newton predicted a solution the request already held (most of the starts of
-a range are one solution seen from neighbouring pixels), so it is the cost of a walk that runs.
+`reuse` counts the walks started from records (the paper's reuse walks), walks stopped as
+duplicates included; `reuse completed` leaves out the walks stopped at their first iterations
+because Newton predicted a solution the request already held (most of the starts of a range are
+one solution seen from neighbouring pixels), so it is the cost of a walk that runs. Progressive
+reuse's fresh trials are biased SMS trials, not reuse walks: `explore` is their mean and `reuse
+all` the mean over every phase-2 walk; `fixed records` is reuse without progressive records.
 
     python bench/table1.py [--spp 4] [--scale 0.5]
 """
@@ -31,6 +34,9 @@ def main() -> None:
         sms = render(sc, method="sms", spp=args.spp, progress=False).stats["manifold"]
         reuse_r = render(sc, method="reuse", spp=args.spp, progress=False).stats
         ru = reuse_r["manifold"]
+        sc.reuse.progressive = False
+        fixed = render(sc, method="reuse", spp=args.spp, progress=False).stats["manifold"]
+        sc.reuse.progressive = True
         sc.reuse.max_iterations = None  # the same budget as SMS, for comparison
         ru20 = render(sc, method="reuse", spp=args.spp, progress=False).stats["manifold"]
         paper = PAPER_TABLE1[name]
@@ -39,8 +45,11 @@ def main() -> None:
                 "scene": name,
                 "sms stage1": sms["newton_iterations_mean_stage1"] or None,
                 "sms stage2": sms["newton_iterations_mean_stage2"],
-                "reuse": ru["newton_iterations_mean"],
+                "reuse": ru["newton_iterations_mean_recorded"],
                 "reuse completed": ru["newton_iterations_mean_completed"],
+                "explore": ru["newton_iterations_mean_explore"],
+                "reuse all": ru["newton_iterations_mean"],
+                "fixed records": fixed["newton_iterations_mean"],
                 "stopped as duplicate": ru["stopped_as_duplicate"] / max(ru["walks"], 1),
                 "reuse (budget 20)": ru20["newton_iterations_mean"],
                 "paper sms1": paper[0],

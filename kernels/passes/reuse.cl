@@ -154,14 +154,14 @@ __kernel void reuse_record(SCENE_ARGS, __global const SMSRequest* requests, int 
 }
 
 // Phase 2. reuse_size: side of the reuse range in pixels (a power of two; 1 = own pixel only).
-// explore_trials: fresh trials per caster and request (biased SMS trials from a random point of
-// the caster) beside the recorded starts. fresh / fresh_counts: where the solutions this launch
+// explore_rate: fresh trials per caster and request (biased SMS trials from a random point of
+// the caster) beside the recorded starts, in expectation: its fraction is a Bernoulli trial. fresh / fresh_counts: where the solutions this launch
 // found that the pixel's own records do not lead to are written (REUSE_SCRATCH per pixel) when
 // record_fresh is set; the host merges them into the pixel's records for the next launch
 // (progressive reuse). A solution that an own record leads to is walked first, so it is never
 // fresh: own starts come first in the list.
 __kernel void reuse_pass(SCENE_ARGS, __global const SMSRequest* requests, int slots, __global const SMSConfig* cfg, __global const float4* pool,
-                         __global const int* offsets, __global const int* counts, int reuse_size, float dedup_threshold, int explore_trials,
+                         __global const int* offsets, __global const int* counts, int reuse_size, float dedup_threshold, float explore_rate,
                          int record_fresh, __global float4* fresh_out, __global int* fresh_counts, __global float4* out_rgb, __global int* out_nonfinite,
                          PASS_CAUSTIC_ARG PASS_CLAMPED_ARG PASS_CASCADE_ARG __global int* sms_stats, int4 tile, uint seed) {
     int gid = get_global_id(0);
@@ -216,10 +216,14 @@ __kernel void reuse_pass(SCENE_ARGS, __global const SMSRequest* requests, int sl
         stat_add(st, SMS_STAT_REUSE_REQUESTS, 1);
         stat_add(st, SMS_STAT_REUSE_STARTS, nstart);  // the recorded starts this request walks
         if (nstart == 0) stat_add(st, SMS_STAT_REUSE_EMPTY, 1);
-        if (nstart == 0 && explore_trials == 0) continue;  // no records in the range: no walk at all
+        if (nstart == 0 && explore_rate == 0.0f) continue;  // no records in the range: no walk at all
         Rng rng = request_rng(rq, seed);
         LightPoint lp = sms_light_point(&sc, &rng);
         if (!lp.valid) continue;
+        int explore_trials = (int)explore_rate;
+        float explore_frac = explore_rate - (float)explore_trials;
+        if (explore_frac > 0.0f && rng_next(&rng) < explore_frac) explore_trials += 1;
+        if (nstart == 0 && explore_trials == 0) continue;
         SolutionSet set;
         set.n = 0;
         // Most starts of a range are the same solution seen from neighbouring pixels: their walks

@@ -131,3 +131,20 @@ def test_reuse_storage_is_reported_and_small(ring_scene):
     # Per pixel the pool holds a few records: at 1920x1080 this stays far below 200 MB.
     per_pixel = ru["storage_bytes"] / (W * H)
     assert per_pixel * 1920 * 1080 < 200e6
+
+
+
+def test_phase1_makes_reuse_trials_per_caster():
+    # reuse.trials is phase 1's M, whatever sms.trials says: each request of phase 1 starts M
+    # walks on the one caster (walks + seeds that missed it), so with the same requests (same
+    # seed) 6 trials start exactly 3 times the walks of 2.
+    from causticl.integrators.sms import STAT
+
+    started = {}
+    for trials in (2, 6):
+        sc = load_scene("ring", width=16, height=12, **{"reuse.trials": trials, "sms.trials": 11, "reuse.phase1_spp": 1})
+        sess = open_session(sc, "reuse")
+        sess.integrator.record_phase(seed=3)
+        p1 = sess.integrator.phase1_totals
+        started[trials] = p1[STAT["walks"]] + p1[STAT["seed_failures"]]
+    assert started[2] > 0 and started[6] == 3 * started[2]

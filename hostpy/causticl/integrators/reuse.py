@@ -3,7 +3,7 @@ low sample rate; phase 2 starts the manifold walks of every pixel from the recor
 range (kernels/passes/reuse.cl). Records of the previous frame can be merged in (temporal reuse).
 
 Progressive reuse (reuse.progressive, on by default): every phase-2 launch also makes
-reuse.explore_trials fresh trials per caster, and the solutions a pixel finds that its own
+reuse.explore_rate fresh trials per caster (in expectation), and the solutions a pixel finds that its own
 records do not lead to join its records for the next launch. A pixel's record set then grows
 with its samples, up to reuse.max_records, so the sum over the distinct solutions it knows
 approaches the sum over all of them: the estimator converges to the unbiased image as spp grows,
@@ -31,6 +31,7 @@ from causticl.integrators.sms import (
     manifold_stats,
 )
 from causticl.opencl.program import LOCAL_SIZE
+from causticl.scene.limits import MAX_TRIALS
 from causticl.upload.scenegpu import check_plan
 
 # The kernel's numbers (kernels/passes/reuse.cl): records one pixel collects in phase 1, and the
@@ -61,8 +62,8 @@ class ReuseIntegrator(SMSIntegrator):
             raise InputError(f"reuse.temporal_phase1_spp: {rp.temporal_phase1_spp} must be between 1 and reuse.phase1_spp ({rp.phase1_spp})")
         if rp.max_records < 1:
             raise InputError(f"reuse.max_records: {rp.max_records} must be at least 1")
-        if rp.explore_trials < 0:
-            raise InputError(f"reuse.explore_trials: {rp.explore_trials} must not be negative")
+        if not 0 <= rp.explore_rate <= MAX_TRIALS:
+            raise InputError(f"reuse.explore_rate: {rp.explore_rate} must be between 0 and {MAX_TRIALS}")
         self.phase1_spp = int(rp.phase1_spp)
         self.temporal_phase1_spp = int(rp.temporal_phase1_spp)
         self.progressive = bool(rp.progressive)
@@ -161,9 +162,11 @@ class ReuseIntegrator(SMSIntegrator):
         """The records a launch left in the per-pixel scratch of `tile`: (records, pixels)."""
         count = tile.count
         cl.enqueue_copy(self.queue, self.host_scratch_counts[:count], self.scratch_counts)
+        c = self.host_scratch_counts[:count]
+        if not c.any():  # most launches late in a render find nothing fresh
+            return np.zeros((0, 4), np.float32), np.zeros(0, np.int64)
         cl.enqueue_copy(self.queue, self.host_scratch[:count], self.scratch)
         self.queue.finish()
-        c = self.host_scratch_counts[:count]
         mask = np.arange(REUSE_SCRATCH)[None, :] < c[:, None]
         return self.host_scratch[:count][mask], np.repeat(tile.pixels(self.scene.width), c)
 
@@ -240,9 +243,9 @@ class ReuseIntegrator(SMSIntegrator):
 
     def estimate(self, tile, spp: int, seed: int) -> None:
         rp = self.scene.reuse
-        explore = int(rp.explore_trials) if self.progressive else 0
+        explore = float(rp.explore_rate) if self.progressive else 0.0
         args = [self.requests, np.int32(spp * SMS_REQUESTS_PER_SAMPLE), self.config, self.pool, self.offsets, self.counts]
-        args += [np.int32(rp.size), np.float32(rp.dedup_threshold), np.int32(explore), np.int32(1 if self.progressive else 0)]
+        args += [np.int32(rp.size), np.float32(rp.dedup_threshold), np.float32(explore), np.int32(1 if self.progressive else 0)]
         args += [self.scratch, self.scratch_counts, self.out_rgb, self.out_nonfinite]
         if self.caustics:
             args.append(self.out_caustic)

@@ -68,7 +68,8 @@ def sms_config(scene, method: str) -> np.ndarray:
     c = structs.zeros("SMSConfig", 1)
     c["solver_threshold"] = p.solver_threshold
     c["uniqueness_threshold"] = p.uniqueness_threshold
-    c["trials"] = p.trials
+    # M: biased SMS's trials per caster, or for reuse its phase 1's (reuse.trials).
+    c["trials"] = scene.reuse.trials if method == "reuse" else p.trials
     c["max_trials"] = p.max_trials
     c["max_iterations"] = p.max_iterations
     c["halfvector"] = 1 if p.constraint == "halfvector" else 0

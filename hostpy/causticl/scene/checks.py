@@ -86,7 +86,7 @@ _CHECKS = {
     "reuse.temporal_phase1_spp": (lambda v: 1 <= v <= MAX_PHASE1_SPP, f"a positive integer up to the limit of {MAX_PHASE1_SPP}"),
     "reuse.max_age": (lambda v: 0 <= v <= INT32_MAX, f"non-negative and at most {INT32_MAX}"),
     "reuse.max_iterations": (lambda v: 1 <= v <= MAX_NEWTON_ITERATIONS, f"a positive integer up to the limit of {MAX_NEWTON_ITERATIONS}"),
-    "reuse.explore_trials": (lambda v: 0 <= v <= MAX_TRIALS, f"non-negative and at most the limit of {MAX_TRIALS}"),
+    "reuse.explore_rate": (lambda v: 0 <= v <= MAX_TRIALS and math.isfinite(v), f"between 0 and the limit of {MAX_TRIALS}"),
     "reuse.max_records": (lambda v: 1 <= v <= MAX_REUSE_RECORDS, f"a positive integer up to the limit of {MAX_REUSE_RECORDS}"),
     "camera.fov": (lambda v: 0 < v < 180, "between 0 and 180 degrees"),
     "camera.fov_axis": (lambda v: v in FOV_AXES, f"one of {', '.join(FOV_AXES)}"),

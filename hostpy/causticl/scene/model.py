@@ -256,9 +256,9 @@ class ReuseParams:
     # its records, so the record set grows with the samples and the estimate converges to the
     # unbiased one (off: the records stay phase 1's, whose missed solutions stay missed).
     progressive: bool = True
-    # Fresh biased-SMS trials per caster and phase-2 request: what finds the solutions no record
-    # of the range leads to yet.
-    explore_trials: int = 1
+    # Fresh biased-SMS trials per caster and phase-2 request, in expectation (a fraction is a
+    # Bernoulli trial): what finds the solutions no record of the range leads to yet.
+    explore_rate: float = 0.25
     # Records one pixel keeps (its share of the record pool).
     max_records: int = 32
 
