@@ -7,6 +7,9 @@ import pytest
 
 # Tests build many small programs; keep PoCL's cache in one place the suite reuses.
 os.environ.setdefault("CAUSTICL_CACHE_DIR", str(Path(__file__).resolve().parent.parent / ".cache" / "causticl"))
+# Before any test module imports pyopencl: causticl names the pip-installed runtimes to the ICD
+# loader, which reads that list once, when pyopencl starts it.
+import causticl  # noqa: E402,F401
 
 REPO = Path(__file__).resolve().parent.parent
 # Helpers shared by the test folders (kernel harness, float64 references, the Mitsuba oracle).

@@ -6,8 +6,10 @@
 """
 
 from causticl.opencl.cache import configure_pocl_cache
+from causticl.opencl.icd import configure_icd_loader
 
 configure_pocl_cache()  # before anything imports pyopencl and starts PoCL
+configure_icd_loader()  # before pyopencl starts its ICD loader: runtimes installed by pip
 
 from causticl.errors import CausticlError, DeviceError, InputError  # noqa: E402
 from causticl.version import __version__  # noqa: E402

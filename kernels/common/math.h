@@ -30,6 +30,16 @@
 #define m_fma(a, b, c) fma(a, b, c)
 #endif
 
+// For every function that loops (itself or through an always-inlined callee such as bvh_trace)
+// and takes per-work-item pointers, structs or vectors. Left to choose, Intel's CPU compiler
+// (oneAPI OpenCL CPU runtime 2026.x) keeps such a function out of line where the work-items of a
+// vectorized kernel diverge, as a masked 8-lane SIMD function; in that form its arguments reach
+// lane 0 intact and lanes 1-7 as other values (directions, normals, pointers). The manifold walk
+// then cast rays in garbage directions (inf, NaN) and the SMS pass crashed when one of them sent
+// the BVH traversal past its stack. Inlined, the function is vectorized as part of its caller,
+// correctly. PoCL inlines all of these anyway: there the attribute changes nothing.
+#define SIMD_SAFE_INLINE __attribute__((always_inline)) inline
+
 // Transcendentals are calls on PoCL either way; they are kept out of the hottest loops.
 #define m_exp(x) exp(x)
 #define m_log(x) log(x)

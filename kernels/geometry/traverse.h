@@ -329,11 +329,11 @@ __attribute__((always_inline)) inline bool bvh_trace(const Geometry* g, vec3 o, 
     }
 }
 
-inline bool trace_closest(const Geometry* g, vec3 o, vec3 d, float tmax, int skip_prim, Hit* hit) {
+SIMD_SAFE_INLINE bool trace_closest(const Geometry* g, vec3 o, vec3 d, float tmax, int skip_prim, Hit* hit) {
     return bvh_trace(g, o, d, tmax, skip_prim, false, hit);
 }
 
-inline bool trace_any(const Geometry* g, vec3 o, vec3 d, float tmax, int skip_prim) {
+SIMD_SAFE_INLINE bool trace_any(const Geometry* g, vec3 o, vec3 d, float tmax, int skip_prim) {
     Hit unused;
     return bvh_trace(g, o, d, tmax, skip_prim, true, &unused);
 }

@@ -76,7 +76,7 @@ inline void write_sms_request(PathCtx* ctx, int slot, const SurfaceHit* sh, Fram
 #endif
 
 
-inline PathResult trace_path(const SceneData* sc, vec3 o, vec3 d, Rng* rng, PathCtx* ctx) {
+SIMD_SAFE_INLINE PathResult trace_path(const SceneData* sc, vec3 o, vec3 d, Rng* rng, PathCtx* ctx) {
     PathResult res;
     res.L = v3s(0.0f);
     res.caustic = v3s(0.0f);

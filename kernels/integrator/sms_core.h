@@ -69,7 +69,7 @@ inline bool sphere_cap_toward_chains(const SceneData* sc, int shape, float2 u, P
 
 // One point on one caustic emitter, chosen uniformly among them (as in MNEE: shared by every
 // trial and every caster of this SMS call).
-inline LightPoint sms_light_point(const SceneData* sc, Rng* rng) {
+SIMD_SAFE_INLINE LightPoint sms_light_point(const SceneData* sc, Rng* rng) {
     LightPoint lp;
     lp.valid = false;
     int nl = sc->consts->num_lights, ncaustic = 0;
@@ -185,7 +185,7 @@ inline bool vertex_has_normalmap(const SceneData* sc, int material) {
 // One manifold walk: trace the seed chain from x0 along `dir` (its first hit must be `caster`),
 // then the two-stage walk where casters carry normal maps, else a single walk. `seed_ok` tells
 // whether Newton started at all (a seed ray that misses the caster is not a walk).
-inline int sms_walk_from(const SceneData* sc, const Receiver* rc, vec3 dir, int caster, vec3 offset0, vec3 xl, const WalkConfig* wc,
+SIMD_SAFE_INLINE int sms_walk_from(const SceneData* sc, const Receiver* rc, vec3 dir, int caster, vec3 offset0, vec3 xl, const WalkConfig* wc,
                          bool use_twostage, Rng* rng, RS(Chain)* ch, int* st, bool* seed_ok) {
     RS(WalkParams) wp;
     wp.max_iterations = wc->max_iterations;
@@ -322,7 +322,7 @@ inline vec3 glossy_vertex_weight(const SceneData* sc, const RS(MVertex)* v, vec3
 // Specular throughput of the chain, evaluated in the direction the camera path travels: per
 // vertex the conductor's Fresnel reflectance, or a dielectric's (1 - F) with the eta_ti^2
 // radiance scaling of the path tracer's BSDF (bsdf/dielectric.h), so SMS and PT agree.
-inline vec3 chain_throughput(const SceneData* sc, const RS(Chain)* ch, vec3 x0, vec3 xl, const CasterOffset* co) {
+SIMD_SAFE_INLINE vec3 chain_throughput(const SceneData* sc, const RS(Chain)* ch, vec3 x0, vec3 xl, const CasterOffset* co) {
     vec3 T = v3s(1.0f);
     for (int i = 0; i < ch->k; ++i) {
         const RS(MVertex)* v = &ch->v[i];
@@ -360,7 +360,7 @@ inline vec3 chain_throughput(const SceneData* sc, const RS(Chain)* ch, vec3 x0, 
 
 // Contribution of a solved chain to the receiver, without the path throughput; 0 when the light
 // is occluded or faces away. *clamped is set when the geometry-term clamp applied.
-inline vec3 sms_contribution(const SceneData* sc, const Receiver* rc, const RS(Chain)* ch, const LightPoint* lp, const CasterOffset* co,
+SIMD_SAFE_INLINE vec3 sms_contribution(const SceneData* sc, const Receiver* rc, const RS(Chain)* ch, const LightPoint* lp, const CasterOffset* co,
                              const WalkConfig* wc, bool* clamped, bool* occluded, vec3* removed) {
     *clamped = false;
     *removed = v3s(0.0f);
@@ -434,7 +434,7 @@ inline bool same_solution(vec3 a, int ka, vec3 b, int kb, float threshold, float
 // The resolution angle of a solution's first vertex seen from x0, at the walk's precision.
 inline float chain_resolution(const Receiver* rc, const RS(Chain)* ch) { return resolution_angle(rc->x0, RS(r3_to_f3)(ch->v[0].p), (float)R_EPS); }
 
-inline bool solution_set_add(SolutionSet* set, vec3 d, int k, float threshold, float res) {
+SIMD_SAFE_INLINE bool solution_set_add(SolutionSet* set, vec3 d, int k, float threshold, float res) {
     for (int j = 0; j < set->n; ++j)
         if (same_solution(d, k, set->dir[j], set->k[j], threshold, res)) return false;
     if (set->n == SMS_MAX_SOLUTIONS) return false;
@@ -445,7 +445,7 @@ inline bool solution_set_add(SolutionSet* set, vec3 d, int k, float threshold, f
 }
 
 // Adds a solution's contribution, with its bookkeeping; *removed gets what the clamp took off it.
-inline vec3 solution_contribution(const SceneData* sc, const Receiver* rc, const RS(Chain)* ch, const LightPoint* lp, const CasterOffset* co,
+SIMD_SAFE_INLINE vec3 solution_contribution(const SceneData* sc, const Receiver* rc, const RS(Chain)* ch, const LightPoint* lp, const CasterOffset* co,
                                   const WalkConfig* wc, int* st, vec3* removed);
 
 // Start direction of a trial: toward a uniform area sample on the caster (SMS), or toward the
@@ -467,7 +467,7 @@ inline vec3 trial_direction(const SceneData* sc, const Receiver* rc, int caster,
     return v3_normalize(sample_shape(sc, caster, u, ut).p - rc->x0);
 }
 
-inline vec3 solution_contribution(const SceneData* sc, const Receiver* rc, const RS(Chain)* ch, const LightPoint* lp, const CasterOffset* co,
+SIMD_SAFE_INLINE vec3 solution_contribution(const SceneData* sc, const Receiver* rc, const RS(Chain)* ch, const LightPoint* lp, const CasterOffset* co,
                                   const WalkConfig* wc, int* st, vec3* removed) {
     bool clamped, occluded;
     vec3 c = sms_contribution(sc, rc, ch, lp, co, wc, &clamped, &occluded, removed);

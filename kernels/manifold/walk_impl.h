@@ -130,7 +130,7 @@ inline void RS(vertex_frame_from_nm)(const NMFrame* f, RS(MVertex)* v) {
 // differential geometry, frame (normal-mapped at the given smoothing, for two-stage walks), the scattering
 // type. A twosided conductor faces the side the ray came from (a ring's caustic comes from its
 // inside).
-inline void RS(make_vertex)(const SceneData* sc, const Hit* h, rfloat3 o_trace, rfloat3 o, rfloat3 d, float smoothing, rfloat3 offset,
+SIMD_SAFE_INLINE void RS(make_vertex)(const SceneData* sc, const Hit* h, rfloat3 o_trace, rfloat3 o, rfloat3 d, float smoothing, rfloat3 offset,
                             RS(MVertex)* v) {
     RS(DiffGeom) g;
     rfloat3 p_hit;
@@ -291,7 +291,7 @@ inline rfloat2 RS(dsph)(rfloat3 w, rfloat3 dw, rfloat3 ex, rfloat3 ey, rfloat3 e
 #define WALK_TOO_DEEP 10
 #define WALK_DUPLICATE 11
 
-inline int RS(vertex_constraint)(const RS(MVertex)* v, rfloat3 xp, rfloat3 dpp_du, rfloat3 dpp_dv, rfloat3 xn, rfloat3 dpn_du,
+SIMD_SAFE_INLINE int RS(vertex_constraint)(const RS(MVertex)* v, rfloat3 xp, rfloat3 dpp_du, rfloat3 dpp_dv, rfloat3 xn, rfloat3 dpn_du,
                                  rfloat3 dpn_dv, bool halfvector, rfloat min_seg, rfloat2* C, rfloat4* A, rfloat4* B, rfloat4* N) {
     rfloat3 dp = xp - v->p, dq = xn - v->p;
     rfloat li = RS(rlen)(dp), lo = RS(rlen)(dq);
@@ -369,7 +369,7 @@ typedef struct {
     rfloat4 A[MAX_CHAIN], B[MAX_CHAIN], N[MAX_CHAIN];
 } RS(ChainSystem);
 
-inline int RS(chain_system)(const RS(Chain)* ch, rfloat3 x0, rfloat3 xl, rfloat3 light_du, rfloat3 light_dv, bool halfvector, rfloat min_seg,
+SIMD_SAFE_INLINE int RS(chain_system)(const RS(Chain)* ch, rfloat3 x0, rfloat3 xl, rfloat3 light_du, rfloat3 light_dv, bool halfvector, rfloat min_seg,
                             RS(ChainSystem)* sys) {
     rfloat3 z = (rfloat3)(RL(0.0));
     for (int i = 0; i < ch->k; ++i) {
@@ -387,7 +387,7 @@ inline int RS(chain_system)(const RS(Chain)* ch, rfloat3 x0, rfloat3 xl, rfloat3
 
 // Solves J x = r for the block-tridiagonal J (diagonal B, sub-diagonal A, super-diagonal N) by
 // block elimination (Thomas algorithm on 2x2 blocks). False when a pivot block is singular.
-inline bool RS(solve_chain)(const RS(ChainSystem)* sys, int k, const rfloat2* r, rfloat2* x) {
+SIMD_SAFE_INLINE bool RS(solve_chain)(const RS(ChainSystem)* sys, int k, const rfloat2* r, rfloat2* x) {
     rfloat4 inv_piv[MAX_CHAIN];
     rfloat2 y[MAX_CHAIN];
     rfloat4 piv = sys->B[0];
@@ -420,7 +420,7 @@ inline bool RS(is_chain_shape)(const SceneData* sc, int shape, int index) {
     return index == 0 ? (f & SHAPE_CASTER) != 0 : (f & (SHAPE_CASTER | SHAPE_BOUNCER)) != 0;
 }
 
-inline int RS(trace_chain)(const SceneData* sc, rfloat3 x0, vec3 x0_ng, int x0_prim, rfloat3 dir, const RS(ChainSpec)* spec, RS(Chain)* ch) {
+SIMD_SAFE_INLINE int RS(trace_chain)(const SceneData* sc, rfloat3 x0, vec3 x0_ng, int x0_prim, rfloat3 dir, const RS(ChainSpec)* spec, RS(Chain)* ch) {
     bool seeding = spec->k == 0;
     int want = seeding ? MAX_CHAIN : spec->k;
     float3 of = offset_ray_origin_rel(RS(r3_to_f3)(x0), x0_ng, RS(r3_to_f3)(dir), WALK_RAY_OFFSET_REL);
@@ -469,7 +469,7 @@ typedef struct {
 // within WALK_ROOT_ULPS ulps of the vertex's coordinates of its tangent plane is on neither side
 // as far as the positions tell (far from the origin a grazing segment's side is rounding), and
 // does not decide.
-inline bool RS(event_types_ok)(const RS(Chain)* ch, rfloat3 x0, rfloat3 xl) {
+SIMD_SAFE_INLINE bool RS(event_types_ok)(const RS(Chain)* ch, rfloat3 x0, rfloat3 xl) {
     for (int i = 0; i < ch->k; ++i) {
         const RS(MVertex)* v = &ch->v[i];
         rfloat3 xp = i == 0 ? x0 : ch->v[i - 1].p;
@@ -484,7 +484,7 @@ inline bool RS(event_types_ok)(const RS(Chain)* ch, rfloat3 x0, rfloat3 xl) {
 }
 
 // Every vertex's Newton step dx (in its (u, v)) is below the resolution of its coordinates.
-inline bool RS(step_below_resolution)(const RS(Chain)* ch, const rfloat2* dx) {
+SIMD_SAFE_INLINE bool RS(step_below_resolution)(const RS(Chain)* ch, const rfloat2* dx) {
     for (int i = 0; i < ch->k; ++i) {
         const RS(MVertex)* v = &ch->v[i];
         rfloat3 step = v->dp_du * dx[i].x + v->dp_dv * dx[i].y;
@@ -497,7 +497,7 @@ inline bool RS(step_below_resolution)(const RS(Chain)* ch, const rfloat2* dx) {
 // Every vertex's full Newton step is within the residual threshold's angle seen from the
 // previous vertex (times WALK_STEP_REL): at a regular root the step is about threshold x
 // distance / 2, near a fold (a near-singular Jacobian) it is much longer.
-inline bool RS(step_within_threshold)(const RS(Chain)* ch, rfloat3 x0, const rfloat2* dx, rfloat thr) {
+SIMD_SAFE_INLINE bool RS(step_within_threshold)(const RS(Chain)* ch, rfloat3 x0, const rfloat2* dx, rfloat thr) {
     for (int i = 0; i < ch->k; ++i) {
         const RS(MVertex)* v = &ch->v[i];
         rfloat3 step = v->dp_du * dx[i].x + v->dp_dv * dx[i].y;
@@ -513,7 +513,7 @@ inline bool RS(step_within_threshold)(const RS(Chain)* ch, rfloat3 x0, const rfl
 // anyway. Far from a root the prediction lands on a known direction only by chance, and then
 // at most a solution within the uniqueness threshold of a known one (the same, by that rule)
 // is given up for it.
-inline bool RS(predicts_known)(const RS(Chain)* ch, rfloat3 x0, const rfloat2* dx, const RS(WalkParams)* wp) {
+SIMD_SAFE_INLINE bool RS(predicts_known)(const RS(Chain)* ch, rfloat3 x0, const rfloat2* dx, const RS(WalkParams)* wp) {
     if (wp->known_n == 0) return false;
     const RS(MVertex)* v0 = &ch->v[0];
     rfloat3 p = v0->p - (v0->dp_du * dx[0].x + v0->dp_dv * dx[0].y);
@@ -530,7 +530,7 @@ inline bool RS(predicts_known)(const RS(Chain)* ch, rfloat3 x0, const rfloat2* d
     return false;
 }
 
-inline bool RS(converged)(const RS(ChainSystem)* sys, int k, rfloat thr) {
+SIMD_SAFE_INLINE bool RS(converged)(const RS(ChainSystem)* sys, int k, rfloat thr) {
     for (int i = 0; i < k; ++i)
         if (!(RS(rdot)((rfloat3)(sys->C[i].x, sys->C[i].y, RL(0.0)), (rfloat3)(sys->C[i].x, sys->C[i].y, RL(0.0))) < thr * thr)) return false;
     return true;
@@ -544,7 +544,7 @@ inline bool RS(converged)(const RS(ChainSystem)* sys, int k, rfloat thr) {
 // after the last allowed step; a Newton step below the resolution of the positions, once
 // taken, is convergence too (WALK_RESOLUTION_ULPS). Returns a WALK_* cause; *iterations
 // counts the steps tried.
-inline int RS(walk)(const SceneData* sc, rfloat3 x0, vec3 x0_ng, int x0_prim, rfloat3 xl, RS(ChainSpec)* spec, RS(Chain)* ch,
+SIMD_SAFE_INLINE int RS(walk)(const SceneData* sc, rfloat3 x0, vec3 x0_ng, int x0_prim, rfloat3 xl, RS(ChainSpec)* spec, RS(Chain)* ch,
                     const RS(WalkParams)* wp, int* iterations) {
     rfloat3 z = (rfloat3)(RL(0.0));
     spec->k = ch->k;
@@ -607,7 +607,7 @@ inline void RS(tangents)(rfloat3 n, rfloat3* a, rfloat3* b) {
 // from the implicit function theorem on the chain's constraints (any constraint with the same
 // solutions gives the same derivative). light_n: the light's normal (area light), or the
 // direction from a point light toward the chain. Returns 0 where the system is singular.
-inline rfloat RS(geometry_term)(const RS(Chain)* ch, rfloat3 x0, rfloat3 xl, rfloat3 light_n, bool halfvector, rfloat min_seg) {
+SIMD_SAFE_INLINE rfloat RS(geometry_term)(const RS(Chain)* ch, rfloat3 x0, rfloat3 xl, rfloat3 light_n, bool halfvector, rfloat min_seg) {
     rfloat3 e1, e2;
     RS(tangents)(light_n, &e1, &e2);
     RS(ChainSystem) sys;

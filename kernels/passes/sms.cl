@@ -6,7 +6,7 @@
 // The program carries the one estimator its method uses.
 #ifndef SMS_UNBIASED
 // Biased SMS (Zeltner et al. 2020): M trials per caster, distinct solutions summed, no 1/M.
-inline vec3 estimate_biased(const SceneData* sc, const Receiver* rc, int caster, const LightPoint* lp, const WalkConfig* wc, int trials, bool mnee,
+SIMD_SAFE_INLINE vec3 estimate_biased(const SceneData* sc, const Receiver* rc, int caster, const LightPoint* lp, const WalkConfig* wc, int trials, bool mnee,
                             Rng* rng, int* st, vec3* removed) {
     CasterOffset co = caster_offset(sc, caster, rng);
     vec3 sum = v3s(0.0f);
@@ -49,7 +49,7 @@ inline bool same_root(vec3 a, int ka, vec3 b, int kb, const WalkConfig* wc, floa
 
 // Unbiased SMS (Zeltner et al. 2020): one solution, weighted by the number of Bernoulli trials it takes to
 // find it again, an unbiased estimate of 1/p. A cap on the trials (counted) bounds the loop.
-inline vec3 estimate_unbiased(const SceneData* sc, const Receiver* rc, int caster, const LightPoint* lp, const WalkConfig* wc, int max_trials, Rng* rng,
+SIMD_SAFE_INLINE vec3 estimate_unbiased(const SceneData* sc, const Receiver* rc, int caster, const LightPoint* lp, const WalkConfig* wc, int max_trials, Rng* rng,
                               int* st, vec3* removed) {
     CasterOffset co = caster_offset(sc, caster, rng);
     RS(Chain) ch;

@@ -35,7 +35,7 @@ inline float area_light_pdf(const SceneData* sc, int li, vec3 ref, vec3 p, vec3 
 }
 #endif
 
-inline LightSample light_sample(const SceneData* sc, vec3 ref, float u_select, float2 u) {
+SIMD_SAFE_INLINE LightSample light_sample(const SceneData* sc, vec3 ref, float u_select, float2 u) {
     LightSample ls;
     ls.radiance = v3s(0.0f);
     ls.pdf = 0.0f;
@@ -151,7 +151,7 @@ inline float env_light_pdf(const SceneData* sc) {
 // lets the ray hit the emitter it is aimed at (gold-ring translated by 1e4: the far floor, which
 // sees the light at cos 0.4, lost most of its direct light). wi stays the direction the caller
 // shades with.
-inline bool shadow_ray_blocked(const SceneData* sc, vec3 p, vec3 ng, int prim, vec3 wi, float dist) {
+SIMD_SAFE_INLINE bool shadow_ray_blocked(const SceneData* sc, vec3 p, vec3 ng, int prim, vec3 wi, float dist) {
     vec3 o = offset_ray_origin(p, ng, wi);
     if (!(dist < INF_F)) return trace_any(&sc->geom, o, wi, INF_F, prim);
     vec3 target = p + wi * dist;

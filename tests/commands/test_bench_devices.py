@@ -12,7 +12,7 @@ import pytest
 from causticl.commands import cli
 from causticl.commands.bench_devices import QUICK, TARGET_RMSE_FACTOR
 from causticl.commands.report import time_to_rmse
-from causticl.opencl.device import list_devices
+from causticl.opencl.device import select_devices
 
 
 @pytest.fixture(scope="module")
@@ -24,7 +24,7 @@ def bench(tmp_path_factory):
 
 
 def test_one_row_per_device_variant(bench):
-    cpu = [d for d in list_devices() if d.is_cpu][0]
+    cpu = select_devices("cpu")[0]
     rows = bench["results"]
     assert [r["walk"] for r in rows] == (["fp32", "fp64"] if cpu.has_fp64 else ["fp32"])
     assert all(r["device"] == cpu.spec and "error" not in r for r in rows)

@@ -237,7 +237,8 @@ def bench_devices(scene_arg: str, settings: Settings, *, method: str = DEFAULT_M
     overrides = dict(overrides or {})
     load_kw = {k: v for k, v in (("width", settings.width), ("height", settings.height)) if v}
     scene = load_scene(scene_arg, **load_kw, **overrides)
-    devices = select_devices(device_spec) if device_spec else list_devices()
+    # Unless named, a simulator is left out: it would take hours over the workload.
+    devices = select_devices(device_spec) if device_spec else [d for d in list_devices() if not d.is_simulator]
     if not devices:
         raise InputError("--device: no device to bench")
 

@@ -1,8 +1,10 @@
 """OpenCL platforms and devices: listing, selection by the `--device` spec, CPU fission.
 
-A device spec is `cpu`, `gpu`, `P:D` (platform and device index), part of a device
-name, a comma-separated list of those, or `all`. The default comes from `CAUSTICL_DEVICE`, else
-the first GPU, else the first CPU.
+A device spec is `cpu`, `gpu`, `P:D` (platform and device index), part of a platform name
+(`intel`, `pocl`, `oclgrind`, `nvidia`: that platform's first device), part of a device name, a
+comma-separated list of those, or `all`. The default comes from `CAUSTICL_DEVICE`, else the first
+GPU, else the first CPU. Simulators (Oclgrind, which reports every device type) are never chosen
+unless named: not by default, not by `cpu`, `gpu` or `all`; among CPUs PoCL comes first.
 """
 
 from __future__ import annotations
@@ -17,6 +19,14 @@ import pyopencl as cl
 from causticl.errors import DeviceError, InputError
 
 DEVICE_ENV = "CAUSTICL_DEVICE"
+# Platform names (lower case) of simulators: correct but thousands of times slower than a device.
+SIMULATOR_PLATFORMS = ("oclgrind",)
+# Spec words for platforms whose name does not contain them.
+PLATFORM_ALIASES = {"pocl": "portable computing language"}
+# Platforms the `portability` extra installs, by the spec word that names them: asked for and
+# absent, the error names the extra.
+EXTRA_PLATFORMS = {"intel": "intel(r) opencl", "oclgrind": "oclgrind"}
+PORTABILITY_EXTRA = 'pip install "causticl[portability]"'
 
 
 def _is_pocl(platform: cl.Platform) -> bool:
@@ -45,6 +55,10 @@ class Device:
     @property
     def is_pocl(self) -> bool:
         return _is_pocl(self.platform)
+
+    @property
+    def is_simulator(self) -> bool:
+        return any(n in self.platform.name.lower() for n in SIMULATOR_PLATFORMS)
 
     @property
     def is_cpu(self) -> bool:
@@ -135,19 +149,53 @@ def list_devices() -> list[Device]:
     return out
 
 
+def _preferred(devices: list[Device]) -> list[Device]:
+    """Real devices in the default order: GPUs, then CPUs (PoCL first), then the rest."""
+    real = [d for d in devices if not d.is_simulator]
+    gpus = [d for d in real if d.is_gpu]
+    cpus = sorted((d for d in real if d.is_cpu and not d.is_gpu), key=lambda d: not d.is_pocl)
+    return gpus + cpus + [d for d in real if d not in gpus and d not in cpus]
+
+
+def _platform_matches(token: str, device: Device) -> bool:
+    name = device.platform.name.lower()
+    return token in name or PLATFORM_ALIASES.get(token, "\0") in name
+
+
 def _match_one(token: str, devices: list[Device]) -> list[Device]:
     t = token.strip()
     low = t.lower()
     if low == "all":
-        return list(devices)
+        return [d for d in devices if not d.is_simulator]
     if low in ("cpu", "gpu"):
         want_gpu = low == "gpu"
-        return [d for d in devices if (d.is_gpu if want_gpu else d.is_cpu)][:1]
+        return [d for d in _preferred(devices) if (d.is_gpu if want_gpu else d.is_cpu)][:1]
     if ":" in t:
         a, _, b = t.partition(":")
         if a.isdigit() and b.isdigit():
             return [d for d in devices if d.platform_index == int(a) and d.device_index == int(b)]
-    return [d for d in devices if low in d.name.lower()][:1]
+    # A platform name first: on an Intel CPU, `intel` means Intel's runtime, not PoCL's device
+    # named after the processor.
+    by_platform = [d for d in devices if _platform_matches(low, d)]
+    ordered = _preferred(devices) + [d for d in devices if d.is_simulator]
+    return by_platform[:1] or [d for d in ordered if low in d.name.lower()][:1]
+
+
+def _no_match_error(token: str, devices: list[Device]) -> InputError:
+    low = token.lower()
+    for word, platform_name in EXTRA_PLATFORMS.items():
+        if word in low and not any(platform_name in d.platform.name.lower() for d in devices):
+            return InputError(f"--device {token}: no {word} OpenCL platform is installed ({PORTABILITY_EXTRA} provides it)")
+    names = ", ".join(f"{d.spec} {d.name} [{d.platform.name.strip()}]" for d in devices)
+    return InputError(f"--device: no device matches '{token}' (available: {names})")
+
+
+def default_devices(devices: list[Device]) -> list[Device]:
+    """The device a render gets when none is named: the first of _preferred, never a simulator."""
+    chosen = _preferred(devices)[:1]
+    if not chosen:
+        raise DeviceError("only a simulator was found (name it with --device oclgrind to render on it)")
+    return chosen
 
 
 def select_devices(spec: str | None = None, split_devices: int | None = None) -> list[Device]:
@@ -160,25 +208,25 @@ def select_devices(spec: str | None = None, split_devices: int | None = None) ->
     if not devices:
         raise DeviceError("no OpenCL device found (is pocl-binary-distribution installed?)")
     spec = spec or os.environ.get(DEVICE_ENV)
-    if not spec:
-        gpus = [d for d in devices if d.is_gpu]
-        chosen = gpus[:1] or [d for d in devices if d.is_cpu][:1] or devices[:1]
-    else:
-        chosen = []
-        for tok in spec.split(","):
-            if not tok.strip():
-                continue
-            found = _match_one(tok, devices)
-            if not found:
-                names = ", ".join(f"{d.spec} {d.name}" for d in devices)
-                raise InputError(f"--device: no device matches '{tok.strip()}' (available: {names})")
-            for d in found:
-                if d not in chosen:
-                    chosen.append(d)
+    chosen = default_devices(devices) if not spec else _match_spec(spec, devices)
     if not chosen:
         raise InputError(f"--device {spec!r}: names no device (give cpu, gpu, P:D, part of a name, a comma list, or all)")
     if split_devices and split_devices > 1:
         chosen = [s for d in chosen for s in (split_cpu_device(d, split_devices) if d.is_cpu else [d])]
+    return chosen
+
+
+def _match_spec(spec: str, devices: list[Device]) -> list[Device]:
+    chosen: list[Device] = []
+    for tok in spec.split(","):
+        if not tok.strip():
+            continue
+        found = _match_one(tok, devices)
+        if not found:
+            raise _no_match_error(tok.strip(), devices)
+        for d in found:
+            if d not in chosen:
+                chosen.append(d)
     return chosen
 
 
