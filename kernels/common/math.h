@@ -38,7 +38,15 @@
 // then cast rays in garbage directions (inf, NaN) and the SMS pass crashed when one of them sent
 // the BVH traversal past its stack. Inlined, the function is vectorized as part of its caller,
 // correctly. PoCL inlines all of these anyway: there the attribute changes nothing.
+// Under Oclgrind (CAUSTICL_OCLGRIND, built unoptimized: opencl/program.py) nothing is inlined
+// but what is forced, and its interpreter cannot load what inlining a struct-returning function
+// leaves (a noalias scope declaration, also made for `restrict` arguments): there neither is used.
+#ifdef CAUSTICL_OCLGRIND
+#define SIMD_SAFE_INLINE inline
+#define restrict
+#else
 #define SIMD_SAFE_INLINE __attribute__((always_inline)) inline
+#endif
 
 // Transcendentals are calls on PoCL either way; they are kept out of the hottest loops.
 #define m_exp(x) exp(x)

@@ -113,16 +113,20 @@ class PassIntegrator:
         self.caustics = features.has("CAUSTICS_LAYER")
         mf = cl.mem_flags
         n = self.num_pixels
-        self.out_rgb = cl.Buffer(ctx, mf.WRITE_ONLY, 16 * n)
-        self.out_nonfinite = cl.Buffer(ctx, mf.WRITE_ONLY, 4 * n)
-        self.out_caustic = cl.Buffer(ctx, mf.WRITE_ONLY, 16 * n) if self.caustics else None
+        sms = features.has("SMS")
+        # The path tracer writes these; the SMS and reuse passes then add to them in place, and
+        # reading a WRITE_ONLY buffer is undefined (Oclgrind reports it): the flags say what the
+        # kernels of this program do.
+        summed = mf.READ_WRITE if sms else mf.WRITE_ONLY
+        self.out_rgb = cl.Buffer(ctx, summed, 16 * n)
+        self.out_nonfinite = cl.Buffer(ctx, summed, 4 * n)
+        self.out_caustic = cl.Buffer(ctx, summed, 16 * n) if self.caustics else None
         self.host_rgb = np.zeros((n, 4), np.float32)
         self.host_nonfinite = np.zeros(n, np.int32)
         self.host_caustic = np.zeros((n, 4), np.float32) if self.caustics else None
         self.pt_kernel = program.kernel("pt_pass")
         # The SMS pass's own per-pixel outputs: what the clamp removed (with the caustics layer)
         # and the outlier cascades.
-        sms = features.has("SMS")
         self.clamped_layer = self.caustics and sms
         self.cascades = features.defines.get("OUTLIER_CASCADES", 0) if sms else 0
         self.out_clamped = cl.Buffer(ctx, mf.WRITE_ONLY, 16 * n) if self.clamped_layer else None

@@ -55,8 +55,19 @@ def device_defines(device: Device) -> dict[str, int]:
         d["CAUSTICL_POCL"] = 1
     if device.has_fp64:
         d["CAUSTICL_HAS_FP64"] = 1
+    if device.is_simulator:
+        d["CAUSTICL_OCLGRIND"] = 1
     d.update(traversal_defines(device))
     return d
+
+
+def device_options(device: Device) -> list[str]:
+    """Compiler options that depend on the device. Oclgrind 21.10's interpreter lacks the
+    llvm.experimental.noalias.scope.decl intrinsic that LLVM's inliner emits for the result
+    pointer of an inlined struct-returning function (reuse.cl's request_rng made reuse_record
+    unloadable); unoptimized, only always_inline functions are inlined, and CAUSTICL_OCLGRIND
+    drops always_inline from SIMD_SAFE_INLINE (common/math.h)."""
+    return ["-cl-opt-disable"] if device.is_simulator else []
 
 
 def first_error(log: str) -> str:
@@ -77,7 +88,7 @@ def build(
 ) -> BuiltProgram:
     all_defines = {**device_defines(device), **defines}
     asm = assemble(entries, all_defines, generated=generated)
-    options = list(_BASE_OPTIONS) + [f"-D{k}={v}" for k, v in sorted(all_defines.items())]
+    options = list(_BASE_OPTIONS) + device_options(device) + [f"-D{k}={v}" for k, v in sorted(all_defines.items())]
     d = device.cl_device
     key = cache.program_key(
         [d.name, d.vendor, d.platform.name, d.platform.version, d.driver_version, d.version, " ".join(options), asm.source]
