@@ -29,7 +29,8 @@ needs_reference_scenes = pytest.mark.skipif(
 def cl_device():
     from causticl.opencl.device import select_devices
 
-    return select_devices("cpu")[0]
+    # CAUSTICL_TEST_DEVICE runs the kernel-level tests on another platform (`intel`, `gpu`).
+    return select_devices(os.environ.get("CAUSTICL_TEST_DEVICE", "cpu"))[0]
 
 
 @pytest.fixture(scope="session")

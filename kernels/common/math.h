@@ -6,6 +6,32 @@
 // their builtins, so there we use them. The host defines CAUSTICL_POCL for PoCL devices.
 #pragma once
 
+// ---- inlining: what another compiler taught ----
+// Intel's CPU compiler (oneAPI OpenCL CPU runtime 2026.x) miscompiles calls it keeps out of
+// line, or inlines late, in a kernel it vectorizes across work-items: the callee's arguments
+// reach lane 0 intact and lanes 1-7 as other values. It hit functions that loop and take
+// per-work-item pointers (the manifold walk cast rays in garbage directions, inf and NaN, and
+// the SMS pass crashed when one sent the BVH traversal past its stack), but also plain ones
+// taking a struct by value or returning through pointers (microfacet sampling, the (u, v) of an
+// analytic hit: wrong on 7 of 8 work-items, the path tracer lost a fifth of its light). Forced
+// inline, every function is vectorized as part of its caller, correctly, so on compilers other
+// than PoCL (which inlines everything anyway) and Oclgrind (below) every `inline` function is
+// forced: the rule cannot be forgotten on a new helper. SIMD_SAFE_INLINE marks the functions
+// where the miscompile was seen, forced on every compiler. This header must be the first thing
+// of every program (every entry file includes it first, directly or through its headers).
+#if defined(CAUSTICL_OCLGRIND)
+// Oclgrind's programs are built unoptimized (opencl/program.py) and inline only what is forced;
+// its interpreter cannot load what inlining a struct-returning function leaves (a noalias scope
+// declaration, also made for `restrict` arguments), so there neither is used.
+#define SIMD_SAFE_INLINE inline
+#define restrict
+#else
+#define SIMD_SAFE_INLINE __attribute__((always_inline)) inline
+#ifndef CAUSTICL_POCL
+#define inline __attribute__((always_inline)) __inline__
+#endif
+#endif
+
 #define PI_F 3.14159265358979323846f
 #define INV_PI_F 0.31830988618379067154f
 #define INV_TWO_PI_F 0.15915494309189533577f
@@ -28,24 +54,6 @@
 #define m_floor(x) floor(x)
 #define m_copysign(a, b) copysign(a, b)
 #define m_fma(a, b, c) fma(a, b, c)
-#endif
-
-// For every function that loops (itself or through an always-inlined callee such as bvh_trace)
-// and takes per-work-item pointers, structs or vectors. Left to choose, Intel's CPU compiler
-// (oneAPI OpenCL CPU runtime 2026.x) keeps such a function out of line where the work-items of a
-// vectorized kernel diverge, as a masked 8-lane SIMD function; in that form its arguments reach
-// lane 0 intact and lanes 1-7 as other values (directions, normals, pointers). The manifold walk
-// then cast rays in garbage directions (inf, NaN) and the SMS pass crashed when one of them sent
-// the BVH traversal past its stack. Inlined, the function is vectorized as part of its caller,
-// correctly. PoCL inlines all of these anyway: there the attribute changes nothing.
-// Under Oclgrind (CAUSTICL_OCLGRIND, built unoptimized: opencl/program.py) nothing is inlined
-// but what is forced, and its interpreter cannot load what inlining a struct-returning function
-// leaves (a noalias scope declaration, also made for `restrict` arguments): there neither is used.
-#ifdef CAUSTICL_OCLGRIND
-#define SIMD_SAFE_INLINE inline
-#define restrict
-#else
-#define SIMD_SAFE_INLINE __attribute__((always_inline)) inline
 #endif
 
 // Transcendentals are calls on PoCL either way; they are kept out of the hottest loops.

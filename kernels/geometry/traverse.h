@@ -130,8 +130,10 @@ inline int bvh_mask_bits(bvh_vi m) {
 inline float bvh_safe_dir(float d) { return m_abs(d) < BVH_MIN_DIR ? m_copysign(BVH_MIN_DIR, d) : d; }
 
 #ifdef GEOM_HAS_ANALYTIC
-// Local parameters (u, v) of an analytic hit, computed once for the final hit.
-inline void analytic_hit_uv(__global const AnalyticPrim* a, vec3 o, vec3 d, float t, float* u, float* v) {
+// Local parameters (u, v) of an analytic hit, computed once for the final hit. Forced inline
+// although it does not loop: Intel's CPU compiler kept it out of line and it returned wrong (u, v)
+// for most rays (common/math.h, SIMD_SAFE_INLINE).
+SIMD_SAFE_INLINE void analytic_hit_uv(__global const AnalyticPrim* a, vec3 o, vec3 d, float t, float* u, float* v) {
     vec3 f = o - v3_from4(a->center) + d * t;
     int kind = a->kind;
     if (kind == SHAPE_RECTANGLE || kind == SHAPE_DISK) {
