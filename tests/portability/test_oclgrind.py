@@ -5,8 +5,8 @@ its own process and the test reads that process's stderr.
 
 pt runs pt_pass; sms, sms-unbiased and mnee run pt_pass and sms_pass under their switches;
 reuse runs pt_pass, reuse_record and reuse_pass. Under the simulator a tiny render still takes
-about a minute: the default run checks pt and sms (pt_pass and sms_pass, every switch the
-ring needs), the rest is marked slow.
+about a minute, and its uninitialized-value checker (OCLGRIND_UNINITIALIZED) triples that: the
+default run checks pt with it and sms without (pt_pass and sms_pass), the rest is marked slow.
 """
 
 from __future__ import annotations
@@ -29,20 +29,31 @@ SIZE = (8, 6)
 TIMEOUT_S = 480
 
 
-def oclgrind_render(method: str, out: Path) -> subprocess.CompletedProcess:
+def oclgrind_render(method: str, out: Path, uninitialized: bool) -> subprocess.CompletedProcess:
     env = dict(os.environ, PYTHONPATH=str(REPO / "hostpy") + os.pathsep + os.environ.get("PYTHONPATH", ""))
+    env["OCLGRIND_UNINITIALIZED"] = "1" if uninitialized else "0"
     cmd = [sys.executable, "-m", "causticl.commands.cli", "render", "ring", "--method", method, "--width", str(SIZE[0]), "--height", str(SIZE[1])]
     cmd += ["--spp", "1", "--device", "oclgrind", "--quiet", "-o", str(out)]
     return subprocess.run(cmd, capture_output=True, text=True, env=env, timeout=TIMEOUT_S)
 
 
+SLOW = pytest.mark.slow
+
+
 @pytest.mark.parametrize(
-    "method",
-    ["pt", "sms", pytest.param("sms-unbiased", marks=pytest.mark.slow), pytest.param("mnee", marks=pytest.mark.slow), pytest.param("reuse", marks=pytest.mark.slow)],
+    "method, uninitialized",
+    [
+        ("pt", True),
+        ("sms", False),
+        pytest.param("sms", True, marks=SLOW),
+        pytest.param("sms-unbiased", True, marks=SLOW),
+        pytest.param("mnee", True, marks=SLOW),
+        pytest.param("reuse", True, marks=SLOW),
+    ],
 )
-def test_kernels_clean_under_oclgrind(method, tmp_path):
+def test_kernels_clean_under_oclgrind(method, uninitialized, tmp_path):
     skip_unless_present("oclgrind")
-    p = oclgrind_render(method, tmp_path / "out.exr")
+    p = oclgrind_render(method, tmp_path / "out.exr", uninitialized)
     reports = [ln for ln in p.stderr.splitlines() if REPORT.search(ln)]
     assert p.returncode == 0, p.stderr[-2000:]
     assert not reports, "\n".join(reports[:20])
