@@ -1,9 +1,9 @@
 """Every method on every OpenCL platform present: a tiny render is finite, drops no sample, and
 is bitwise the same when rendered again on the same platform (counter-based random numbers, one
-writer per pixel); across platforms the images agree within their noise.
+writer per pixel); across platforms the images agree with PoCL's within their noise.
 
-The agreement test renders SEEDS seeds on each platform and compares the block means of the two
-platforms by Welch's t statistic, each platform's variance estimated from its seeds. Equal seeds
+The agreement test renders SEEDS seeds on PoCL and on the other platform and compares their
+block means by Welch's t statistic, each platform's variance estimated from its seeds. Equal seeds
 draw the same random numbers on both platforms, so their noise is correlated and the statistic
 assumes more noise than there is: a false alarm is rarer than the threshold's FAMILY_ALPHA.
 """
@@ -14,7 +14,7 @@ import numpy as np
 import pytest
 from scipy import stats
 
-from platforms import METHODS, render_tiny, skip_unless_present
+from platforms import METHODS, RENDER_PLATFORMS, render_tiny, skip_unless_present
 
 SIZE = (16, 12)
 SPP = 2
@@ -27,7 +27,7 @@ SEEDS = 6
 FAMILY_ALPHA = 1e-3
 
 
-@pytest.mark.parametrize("platform", ["pocl", "intel", "gpu"])
+@pytest.mark.parametrize("platform", RENDER_PLATFORMS)
 @pytest.mark.parametrize("method", METHODS)
 def test_renders_finite_and_deterministic(platform, method):
     skip_unless_present(platform)
@@ -59,11 +59,12 @@ def welch_t(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return t, dof
 
 
+@pytest.mark.parametrize("other", [p for p in RENDER_PLATFORMS if p != "pocl"])
 @pytest.mark.parametrize("method", METHODS)
-def test_pocl_and_intel_agree(method):
-    skip_unless_present("intel")
-    per = {p: np.stack([block_luminance(render_tiny(p, method, width=SIZE[0], height=SIZE[1], spp=SPP, seed=s)[0]) for s in range(SEEDS)]) for p in ("pocl", "intel")}
-    t, dof = welch_t(per["pocl"], per["intel"])
+def test_agrees_with_pocl(method, other):
+    skip_unless_present(other)
+    per = {p: np.stack([block_luminance(render_tiny(p, method, width=SIZE[0], height=SIZE[1], spp=SPP, seed=s)[0]) for s in range(SEEDS)]) for p in ("pocl", other)}
+    t, dof = welch_t(per["pocl"], per[other])
     limit = stats.t.ppf(1.0 - FAMILY_ALPHA / (2 * t.size), np.maximum(dof, 1.0))
     worst = int(np.argmax(np.abs(t) / limit))
-    assert (np.abs(t) <= limit).all(), f"block {worst}: t = {t[worst]:.2f} beyond {limit[worst]:.2f} (PoCL {per['pocl'][:, worst].mean():.4g}, Intel {per['intel'][:, worst].mean():.4g})"
+    assert (np.abs(t) <= limit).all(), f"block {worst}: t = {t[worst]:.2f} beyond {limit[worst]:.2f} (PoCL {per['pocl'][:, worst].mean():.4g}, {other} {per[other][:, worst].mean():.4g})"
