@@ -121,10 +121,12 @@ def _probe_main(spec: dict) -> dict:
 
 def probe_build(scene_arg: str, load_kw: dict, device_spec: str, method: str, fp64: bool, first_launch: bool) -> dict:
     """Cold and cached build times of the render program, measured in a subprocess whose
-    causticl and PoCL caches start empty (and the NVIDIA driver's cache off)."""
+    causticl and PoCL caches start empty (and the NVIDIA driver's cache and PyOpenCL's own off:
+    PyOpenCL keeps the binaries of other drivers, Intel's CPU runtime included, so their cold
+    builds measured 0.1 s)."""
     spec = {"scene": scene_arg, "load": load_kw, "device": device_spec, "method": method, "fp64": fp64, "first_launch": first_launch}
     with tempfile.TemporaryDirectory(prefix="causticl-bench-cache-") as tmp:
-        env = dict(os.environ, CAUSTICL_CACHE_DIR=tmp, POCL_CACHE_DIR=os.path.join(tmp, "pocl"), CUDA_CACHE_DISABLE="1")
+        env = dict(os.environ, CAUSTICL_CACHE_DIR=tmp, POCL_CACHE_DIR=os.path.join(tmp, "pocl"), CUDA_CACHE_DISABLE="1", PYOPENCL_NO_CACHE="1")
         proc = subprocess.run([sys.executable, "-m", "causticl.commands.bench_devices", json.dumps(spec)], env=env, capture_output=True, text=True)
     if proc.returncode != 0:
         lines = [ln for ln in proc.stderr.splitlines() if ln.strip()]

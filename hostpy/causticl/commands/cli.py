@@ -70,7 +70,7 @@ def _check_render_args(args, out: Path, ckpt: Path) -> None:
     if args.split_devices is not None and args.split_devices < 1:
         raise InputError(f"--split-devices {args.split_devices}: expected a number of sub-devices, 1 or more")
     if args.device is not None and not args.device.replace(",", "").strip():
-        raise InputError(f"--device {args.device!r}: names no device (give cpu, gpu, P:D, part of a name, a comma list, or all)")
+        raise InputError(f"--device {args.device!r}: names no device (give cpu, gpu, P:D, part of a platform or device name (intel, pocl, oclgrind), a comma list, or all)")
     if args.checkpoint is not None and not (args.checkpoint >= 0 and math.isfinite(args.checkpoint)):
         raise InputError(f"--checkpoint {args.checkpoint}: expected a number of seconds, 0 or more (0: after every pass)")
     if args.resume and not ckpt.exists():
@@ -206,7 +206,7 @@ def build_parser() -> argparse.ArgumentParser:
     budget.add_argument("--time", type=float, help="render time budget in seconds")
     r.add_argument("--width", type=int)
     r.add_argument("--height", type=int)
-    r.add_argument("--device", help="cpu, gpu, P:D, part of a name, a comma list, or all")
+    r.add_argument("--device", help="cpu, gpu, P:D, part of a platform or device name (intel, pocl, oclgrind), a comma list, or all")
     r.add_argument("--seed", type=int)
     r.add_argument("--stats", help="write the stats JSON here")
     r.add_argument("--reference", help="reference EXR: adds RMSE along the render to the stats")

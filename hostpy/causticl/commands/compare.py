@@ -60,7 +60,7 @@ def register(subparsers) -> None:
     p.add_argument("--out", required=True, help="output folder")
     p.add_argument("--width", type=int)
     p.add_argument("--height", type=int)
-    p.add_argument("--device", help="cpu, gpu, P:D or part of a name (one device)")
+    p.add_argument("--device", help="cpu, gpu, P:D or part of a platform or device name (one device)")
     p.add_argument("--seed", type=int, default=0)
     p.add_argument("--set", action="append", metavar="KEY=VALUE", help="override a scene or method parameter")
     p.add_argument("--exposure", type=float, default=0.0, help="exposure of the PNG grid, in stops")

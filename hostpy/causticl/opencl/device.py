@@ -203,14 +203,14 @@ def select_devices(spec: str | None = None, split_devices: int | None = None) ->
     if split_devices is not None and (isinstance(split_devices, bool) or not isinstance(split_devices, int) or split_devices < 1):
         raise InputError(f"--split-devices {split_devices!r}: expected a number of sub-devices, 1 or more")
     if spec is not None and (not isinstance(spec, str) or not spec.replace(",", "").strip()):
-        raise InputError(f"--device {spec!r}: names no device (give cpu, gpu, P:D, part of a name, a comma list, or all)")
+        raise InputError(f"--device {spec!r}: names no device (give cpu, gpu, P:D, part of a platform or device name (intel, pocl, oclgrind), a comma list, or all)")
     devices = list_devices()
     if not devices:
         raise DeviceError("no OpenCL device found (is pocl-binary-distribution installed?)")
     spec = spec or os.environ.get(DEVICE_ENV)
     chosen = default_devices(devices) if not spec else _match_spec(spec, devices)
     if not chosen:
-        raise InputError(f"--device {spec!r}: names no device (give cpu, gpu, P:D, part of a name, a comma list, or all)")
+        raise InputError(f"--device {spec!r}: names no device (give cpu, gpu, P:D, part of a platform or device name (intel, pocl, oclgrind), a comma list, or all)")
     if split_devices and split_devices > 1:
         chosen = [s for d in chosen for s in (split_cpu_device(d, split_devices) if d.is_cpu else [d])]
     return chosen
