@@ -7,6 +7,9 @@ import pytest
 
 # Tests build many small programs; keep PoCL's cache in one place the suite reuses.
 os.environ.setdefault("CAUSTICL_CACHE_DIR", str(Path(__file__).resolve().parent.parent / ".cache" / "causticl"))
+# Before any test module imports pyopencl: causticl names the pip-installed runtimes to the ICD
+# loader, which reads that list once, when pyopencl starts it.
+import causticl  # noqa: E402,F401
 
 REPO = Path(__file__).resolve().parent.parent
 # Helpers shared by the test folders (kernel harness, float64 references, the Mitsuba oracle).
@@ -26,7 +29,8 @@ needs_reference_scenes = pytest.mark.skipif(
 def cl_device():
     from causticl.opencl.device import select_devices
 
-    return select_devices("cpu")[0]
+    # CAUSTICL_TEST_DEVICE runs the kernel-level tests on another platform (`intel`, `gpu`).
+    return select_devices(os.environ.get("CAUSTICL_TEST_DEVICE", "cpu"))[0]
 
 
 @pytest.fixture(scope="session")
