@@ -15,6 +15,10 @@ from causticl.commands.report import time_to_rmse
 from causticl.opencl.device import select_devices
 
 
+# Every build of a bench is cold (empty caches, PyOpenCL's own too): minutes on 2 cores.
+pytestmark = pytest.mark.slow
+
+
 @pytest.fixture(scope="module")
 def bench(tmp_path_factory):
     path = tmp_path_factory.mktemp("bench") / "devices.json"

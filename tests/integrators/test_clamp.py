@@ -131,6 +131,7 @@ def _check_convergence(rows, spps):
     assert rows[lo, "reweight"][1] < rows[lo, "none"][1]
 
 
+@pytest.mark.slow
 def test_reweight_converges_to_the_unclamped_image():
     spps = (4, 32)
     _check_convergence(_reweight_convergence(spps, 128, (1, 2, 3, 4)), spps)

@@ -92,7 +92,7 @@ def test_float32_warning_names_fp64():
         render(translate_scene(near, _direction(1e5)), method="mnee", spp=1, seed=1, progress=False)
 
 
-@pytest.mark.parametrize("method", ["pt", "sms-unbiased"])
+@pytest.mark.parametrize("method", ["pt", pytest.param("sms-unbiased", marks=pytest.mark.slow)])
 def test_far_origin_sphere_1e4(method):
     check_far("sphere", method, 1e4)
 

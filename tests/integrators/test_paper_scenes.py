@@ -26,7 +26,7 @@ def test_sms_methods_show_the_caustic_pt_misses(name):
         assert cover > 2.0 * pt_cover and cover > 0.01, (method, cover, pt_cover)
 
 
-@pytest.mark.parametrize("name", ["ring", "ring-normalmapped", pytest.param("plane", marks=pytest.mark.slow), pytest.param("sphere", marks=pytest.mark.slow), "slab", pytest.param("plane-rough", marks=pytest.mark.slow)])
+@pytest.mark.parametrize("name", ["ring", pytest.param("ring-normalmapped", marks=pytest.mark.slow), pytest.param("plane", marks=pytest.mark.slow), pytest.param("sphere", marks=pytest.mark.slow), pytest.param("slab", marks=pytest.mark.slow), pytest.param("plane-rough", marks=pytest.mark.slow)])
 def test_reuse_renders_are_finite(name):
     sc = load_scene(name, width=SIZE[0], height=SIZE[1])
     r = render(sc, method="reuse", spp=2, progress=False)

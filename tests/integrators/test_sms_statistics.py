@@ -21,7 +21,7 @@ def _images(results):
     return [r.image.astype(np.float64) for r in results]
 
 
-@pytest.mark.parametrize("name", [pytest.param("gold-ring", marks=pytest.mark.slow), "rough-plane"])
+@pytest.mark.parametrize("name", [pytest.param("gold-ring", marks=pytest.mark.slow), pytest.param("rough-plane", marks=pytest.mark.slow)])
 def test_unbiased_sms_agrees_with_pt(name):
     scene = load_scene(REPO / "scenes" / f"{name}.xml", width=W, height=H)
     sms = _runs(scene, "sms-unbiased", 24, 100)
@@ -57,6 +57,7 @@ def test_unbiased_sms_two_vertex_chain_agrees_with_pt():
     assert abs(a["mean_a"] - a["mean_b"]) < 4 * a["mean_se"], a
 
 
+@pytest.mark.slow
 def test_biased_sms_energy_grows_with_trials():
     """Biased SMS loses the solutions its M trials miss (paper eq. 2): more trials, more energy,
     up to the unbiased estimate."""

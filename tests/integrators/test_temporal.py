@@ -34,6 +34,7 @@ def test_scene_at_rotates_the_light():
     np.testing.assert_allclose(c1, [c0[2], c0[1], -c0[0]], atol=1e-9)  # 90 degrees about +y
 
 
+@pytest.mark.slow
 def test_static_scene_temporal_matches_spatial():
     """Same expected image with and without temporal reuse on a static scene, and at least as
     many solutions found with it (frames after the first)."""

@@ -486,7 +486,7 @@ def test_normalmap_constraint_at_texel_boundaries(rng):
             assert np.abs(sides[0] - sides[1]).max() > 100 * NM_REL_TOL * scale  # the jump is real
 
 
-@pytest.mark.parametrize("twostage", [pytest.param(False, marks=pytest.mark.slow), True])
+@pytest.mark.parametrize("twostage", [pytest.param(False, marks=pytest.mark.slow), pytest.param(True, marks=pytest.mark.slow)])
 def test_normalmap_walks(twostage, rng):
     """Walks on the high-frequency map, from random seeds and from seeds on texel boundaries:
     each converges to a true solution (by the reference's constraint) or fails with a counted
@@ -574,7 +574,7 @@ def _sliver_scene(tmp_path, with_uv, rotated=False):
     return load_scene(tmp_path / "slivers.toml")
 
 
-@pytest.mark.parametrize("with_uv", [False, True])
+@pytest.mark.parametrize("with_uv", [pytest.param(False, marks=pytest.mark.slow), True])
 def test_sliver_triangles(with_uv, tmp_path, rng):
     """A mirror mesh of needle triangles plus two zero-area ones: loading drops the zero-area
     triangles with a warning; walks started anywhere, and on the needles themselves, cross the
@@ -829,7 +829,7 @@ def _analytic_caustic(sc, light, sub=8):
     return img
 
 
-@pytest.mark.parametrize("light", ["point", pytest.param("tiny", marks=pytest.mark.slow)])
+@pytest.mark.parametrize("light", [pytest.param("point", marks=pytest.mark.slow), pytest.param("tiny", marks=pytest.mark.slow)])
 def test_point_and_tiny_light_caustic(light):
     """Unbiased SMS of the mirror's caustic from a point light and from a square light 1e-4 of
     the scene across: finite, present, and equal to the closed form within its noise (path
