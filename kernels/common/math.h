@@ -17,14 +17,18 @@
 // inline, every function is vectorized as part of its caller, correctly, so on compilers other
 // than PoCL (which inlines everything anyway) and Oclgrind (below) every `inline` function is
 // forced: the rule cannot be forgotten on a new helper. SIMD_SAFE_INLINE marks the functions
-// where the miscompile was seen, forced on every compiler. This header must be the first thing
-// of every program (every entry file includes it first, directly or through its headers).
+// where the miscompile was seen, forced on every compiler but PoCL. This header must be the
+// first thing of every program (every entry file includes it first, directly or through its headers).
 #if defined(CAUSTICL_OCLGRIND)
 // Oclgrind's programs are built unoptimized (opencl/program.py) and inline only what is forced;
 // its interpreter cannot load what inlining a struct-returning function leaves (a noalias scope
 // declaration, also made for `restrict` arguments), so there neither is used.
 #define SIMD_SAFE_INLINE inline
 #define restrict
+#elif defined(CAUSTICL_POCL)
+// PoCL inlines these anyway; forcing it there more than doubles its compile time (the SMS
+// program of ring: 8.7 s against 21 s, cold).
+#define SIMD_SAFE_INLINE inline
 #else
 #define SIMD_SAFE_INLINE __attribute__((always_inline)) inline
 #ifndef CAUSTICL_POCL
