@@ -218,8 +218,12 @@ class ReuseIntegrator(SMSIntegrator):
         order = np.argsort(all_pixels, kind="stable")
         self.host_records = np.concatenate([self.host_records, records[keep]])[order]
         self.host_counts[uniq] += take.astype(np.int32)
-        self.host_offsets[:] = np.concatenate([[0], np.cumsum(self.host_counts)[:-1]]).astype(np.int32)
+        self._recount_offsets()
         return int(keep.sum())
+
+    def _recount_offsets(self) -> None:
+        """Each pixel's first record in the pool packed in pixel order."""
+        self.host_offsets[:] = np.concatenate([[0], np.cumsum(self.host_counts)[:-1]]).astype(np.int32)
 
     def upload_pool(self) -> None:
         need = max(len(self.host_records), 1)
@@ -301,7 +305,7 @@ class ReuseIntegrator(SMSIntegrator):
             return
         self.host_records = np.asarray(recs, np.float32).reshape(-1, 4)
         self.host_counts[:] = counts
-        self.host_offsets[:] = np.concatenate([[0], np.cumsum(self.host_counts)[:-1]]).astype(np.int32)
+        self._recount_offsets()
         if "phase1_totals" in state:
             self.phase1_totals[:] = state["phase1_totals"]
         if "record_counters" in state:
