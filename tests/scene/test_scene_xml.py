@@ -400,6 +400,20 @@ def test_ply_texcoords_are_not_flipped_like_mitsuba(mi, tmp_path):
     np.testing.assert_allclose(ours.uvs, ruv, atol=1e-6)
 
 
+def test_default_bsdf_is_mitsubas_and_black_on_lights(mi, tmp_path):
+    body = """<shape type="rectangle" id="a"/><shape type="rectangle" id="b"><emitter type="area"/></shape>
+      <shape type="sphere" id="c"><emitter type="area"/></shape><shape type="disk" id="d"/>"""
+    path = write(tmp_path, "a.xml", SHAPE_XML.format(body=body))
+    s = load_scene(path)
+    ours = [s.materials[sh.material] for sh in s.shapes]
+    # Mitsuba lists its shapes in an order of its own: by id
+    theirs = [mi.traverse(sh)["bsdf.reflectance.value"] for sh in sorted(mi.load_file(str(path)).shapes(), key=lambda sh: sh.id())]
+    assert [m.kind for m in ours] == ["diffuse"] * 4
+    np.testing.assert_allclose([m.reflectance.value for m in ours], np.repeat(np.array(theirs)[:, None], 3, axis=1))
+    assert theirs == [0.5, 0.0, 0.0, 0.5]
+    assert s.shapes[1].material == s.shapes[2].material and s.shapes[0].material == s.shapes[3].material  # shared
+
+
 def test_bitmap_to_uv_matches_mitsuba(mi, tmp_path):
     mi.Bitmap(np.full((2, 2, 3), 0.25, dtype=np.float32)).write(str(tmp_path / "t.exr"))
     tex = """<texture name="reflectance" type="bitmap"><string name="filename" value="t.exr"/>

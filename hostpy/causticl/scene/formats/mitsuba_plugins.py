@@ -45,7 +45,7 @@ class SceneBuilder:
         self.ctx = doc.ctx
         self.scene = scene
         self.material_of_node: dict[int, int] = {}
-        self.default_material: int | None = None
+        self.default_material: dict[bool, int] = {}  # by whether the shape emits
         self.material_stack: list[Node] = []  # BSDFs being converted, to catch circular refs
 
     # -- integrator ----------------------------------------------------------------------------
@@ -290,8 +290,8 @@ class SceneBuilder:
             raise self.ctx.error(node.line, f"<shape type='{kind}'> is not supported (rectangle, disk, sphere, cylinder, obj, ply)")
 
         bsdf = p.one_child("bsdf")
-        shape.material = self._material_index(bsdf[0], name) if bsdf else self._default_material()
         emitter = p.one_child("emitter")
+        shape.material = self._material_index(bsdf[0], name) if bsdf else self._default_material(emitting=emitter is not None)
         self.scene.shapes.append(shape)
         if emitter is not None:
             enode = emitter[0]
@@ -338,11 +338,16 @@ class SceneBuilder:
         return index
 
     # -- materials -----------------------------------------------------------------------------
-    def _default_material(self) -> int:
-        if self.default_material is None:
-            self.default_material = len(self.scene.materials)
-            self.scene.materials.append(model.Material(kind="diffuse", name="default"))
-        return self.default_material
+    def _default_material(self, emitting: bool = False) -> int:
+        """Mitsuba's default BSDF: diffuse 0.5, but black on a shape that emits (shape.cpp), so
+        a light without a BSDF reflects nothing."""
+        if emitting not in self.default_material:
+            self.default_material[emitting] = len(self.scene.materials)
+            mat = model.Material(kind="diffuse", name="default_emitter" if emitting else "default")
+            if emitting:
+                mat.reflectance = model.Texture(kind="constant", value=np.zeros(3))
+            self.scene.materials.append(mat)
+        return self.default_material[emitting]
 
     def _material_index(self, node: Node, shape_name: str) -> int:
         key = id(node)
