@@ -401,7 +401,7 @@ def test_ply_texcoords_are_not_flipped_like_mitsuba(mi, tmp_path):
 
 
 def test_default_bsdf_is_mitsubas_and_black_on_lights(mi, tmp_path):
-    body = """<shape type="rectangle" id="a"/><shape type="rectangle" id="b"><emitter type="area"/></shape>
+    body = """<shape type="rectangle" id="a"/><shape type="cube" id="b"><emitter type="area"/></shape>
       <shape type="sphere" id="c"><emitter type="area"/></shape><shape type="disk" id="d"/>"""
     path = write(tmp_path, "a.xml", SHAPE_XML.format(body=body))
     s = load_scene(path)

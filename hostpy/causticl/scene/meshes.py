@@ -1,4 +1,5 @@
-"""Triangle meshes from OBJ, PLY or GLB files (through trimesh), in world space.
+"""Triangle meshes from OBJ, PLY or GLB files (through trimesh), in world space, and Mitsuba 3's
+built-in cube.
 
 Files are read with process=False so vertex order, duplicated seam vertices and the file's
 normals are kept (merging vertices would change which normals and uvs are interpolated). Normals
@@ -260,3 +261,38 @@ def load_mesh(
     else:
         world_n = area_weighted_normals(world_v, faces_all)
     return MeshData(world_v, faces_all, world_n, uv_all, dropped, from_file)
+
+
+# Mitsuba 3's cube (shapes/cube.cpp), corner for corner: textures, normal maps and the order of
+# the triangles (which decides which triangle a hit on a face diagonal lands on) then match its
+# renders. Each face has its own four corners, so its normals are flat and its uvs the unit square.
+CUBE_FACE_CORNERS = np.array([
+    [[1, -1, -1], [1, -1, 1], [-1, -1, 1], [-1, -1, -1]],  # -y
+    [[1, 1, -1], [-1, 1, -1], [-1, 1, 1], [1, 1, 1]],  # +y
+    [[1, -1, -1], [1, 1, -1], [1, 1, 1], [1, -1, 1]],  # +x
+    [[1, -1, 1], [1, 1, 1], [-1, 1, 1], [-1, -1, 1]],  # +z
+    [[-1, -1, 1], [-1, 1, 1], [-1, 1, -1], [-1, -1, -1]],  # -x
+    [[1, 1, -1], [1, -1, -1], [-1, -1, -1], [-1, 1, -1]],  # -z
+], dtype=np.float64)
+CUBE_FACE_NORMALS = np.array([[0, -1, 0], [0, 1, 0], [1, 0, 0], [0, 0, 1], [-1, 0, 0], [0, 0, -1]], dtype=np.float64)
+CUBE_CORNER_UVS = np.array([[0, 1], [1, 1], [1, 0], [0, 0]], dtype=np.float64)
+CUBE_FACE_TRIANGLES = np.array([[0, 1, 2], [3, 0, 2]], dtype=np.int64)
+
+
+def cube_mesh(to_world: np.ndarray, label: str = "cube") -> MeshData:
+    """The box [-1, 1]^3 through `to_world` as 24 vertices and 12 triangles, normals through the
+    inverse transpose (Mitsuba gives its cube vertex normals, so a mirroring transform shades as
+    Mitsuba's does). Raises InputError, prefixed by `label`, for a transform without an inverse
+    (no normals) or one that leaves vertices not finite."""
+    m = np.asarray(to_world, dtype=np.float64)
+    if abs(np.linalg.det(m[:3, :3])) == 0.0:
+        raise InputError(f"{label}: to_world is singular (the cube's faces need an invertible transform for their normals)")
+    vertices = tf.transform_point(m, CUBE_FACE_CORNERS.reshape(-1, 3))
+    if not np.isfinite(vertices).all():
+        raise InputError(f"{label}: vertices are not finite after the shape's to_world transform")
+    normals = tf.transform_normal(m, np.repeat(CUBE_FACE_NORMALS, 4, axis=0))
+    faces = (CUBE_FACE_TRIANGLES[None] + 4 * np.arange(6)[:, None, None]).reshape(-1, 3)
+    # A transform that is invertible yet flattens the box to rounding leaves faces without area.
+    faces, dropped = _drop_degenerate(vertices, faces, label)
+    uvs = np.tile(CUBE_CORNER_UVS, (6, 1))
+    return MeshData(vertices, faces, normals, uvs, dropped, True)

@@ -150,8 +150,9 @@ class Shape:
     receiver: bool | None = None  # SMS runs at shading points on it; None = inferred
     name: str = ""
     source: str = ""  # where it came from, for error messages
-    # Meshes: the file the vertices came from (resolved path) and how it was read, so a scene can
-    # be written back out; `to_world` is then the transform already applied to the vertices.
+    # Meshes: the file the vertices came from (resolved path; None for a mesh built in memory, as
+    # Mitsuba's cube) and how it was read, so a scene can be written back out; `to_world` is then
+    # the transform already applied to the vertices.
     filename: str | None = None
     face_normals: bool = False  # file normals ignored: flat shading (Mitsuba's face_normals)
     flip_tex_coords: bool = False  # v was replaced by 1 - v on load (Mitsuba's OBJ default)

@@ -20,7 +20,7 @@ from causticl.scene import model
 from causticl.scene import transform as tf
 from causticl.scene.checks import check_crop, check_film, gray_texture, role_flags
 from causticl.scene.formats.mitsuba_tree import Node, Props, XmlDocument, float_of
-from causticl.scene.meshes import load_mesh
+from causticl.scene.meshes import cube_mesh, load_mesh
 
 # Mitsuba's max_depth = -1 means unbounded (paths end by Russian roulette). The kernels need a
 # bound for their loop: 64 bounces, where roulette has ended all but a vanishing fraction of paths.
@@ -267,27 +267,10 @@ class SceneBuilder:
             except ValueError as e:
                 line = p.line_of("radius") if "radius" in str(e) else (p.line_of("p1") if "p0" in str(e) else where_tw)
                 raise self.ctx.error(line, f"{node.desc()}{' property radius' if 'radius' in str(e) else ''}: {e}") from None
-        elif kind in ("obj", "ply"):
-            fname = p.string("filename")
-            if fname is None:
-                raise self.ctx.error(node.line, f"{node.desc()} needs a filename")
-            line = p.line_of("filename")
-            path = self.ctx.resolve(fname, "mesh file", line)
-            shape.face_normals = p.bool("face_normals", False)
-            shape.flip_tex_coords = p.bool("flip_tex_coords", kind == "obj")  # Mitsuba's defaults
-            try:
-                mesh = load_mesh(path, to_world=to_world, face_normals=shape.face_normals,
-                                 flip_tex_coords=shape.flip_tex_coords, label=fname)
-            except InputError as e:
-                raise self.ctx.error(line, str(e)) from None
-            if mesh.dropped_degenerate:
-                self.ctx.warnings.append(f"{self.ctx.where(line)}: {fname}: dropped {mesh.dropped_degenerate} zero-area triangles")
-            shape.kind = "mesh"
-            shape.to_world = to_world
-            shape.vertices, shape.faces, shape.normals, shape.uvs = mesh.vertices, mesh.faces, mesh.normals, mesh.uvs
-            shape.filename = str(path)
+        elif kind in ("obj", "ply", "cube"):
+            self._mesh(shape, p, node, to_world)
         else:
-            raise self.ctx.error(node.line, f"<shape type='{kind}'> is not supported (rectangle, disk, sphere, cylinder, obj, ply)")
+            raise self.ctx.error(node.line, f"<shape type='{kind}'> is not supported (rectangle, disk, sphere, cylinder, cube, obj, ply)")
 
         bsdf = p.one_child("bsdf")
         emitter = p.one_child("emitter")
@@ -299,6 +282,37 @@ class SceneBuilder:
                 raise self.ctx.error(emitter[1], f"<emitter type='{enode.attrs.get('type')}'> inside a shape: only area emitters attach to shapes")
             shape.emitter = self.emitter(enode, shape_index=index)
         p.finish()
+
+    def _mesh(self, shape: model.Shape, p: Props, node: Node, to_world: np.ndarray) -> None:
+        """A mesh file, or Mitsuba's cube, which is a mesh built in memory: both become a
+        shape of kind mesh, so every kernel path that takes a mesh takes them."""
+        if node.attrs.get("type") == "cube":
+            line = p.line_of("to_world")
+            try:
+                mesh = cube_mesh(to_world, label=node.desc())
+            except InputError as e:
+                raise self.ctx.error(line, str(e)) from None
+            label, filename = node.desc(), None
+        else:
+            fname = p.string("filename")
+            if fname is None:
+                raise self.ctx.error(node.line, f"{node.desc()} needs a filename")
+            line = p.line_of("filename")
+            path = self.ctx.resolve(fname, "mesh file", line)
+            shape.face_normals = p.bool("face_normals", False)
+            shape.flip_tex_coords = p.bool("flip_tex_coords", node.attrs.get("type") == "obj")  # Mitsuba's defaults
+            try:
+                mesh = load_mesh(path, to_world=to_world, face_normals=shape.face_normals,
+                                 flip_tex_coords=shape.flip_tex_coords, label=fname)
+            except InputError as e:
+                raise self.ctx.error(line, str(e)) from None
+            label, filename = fname, str(path)
+        if mesh.dropped_degenerate:
+            self.ctx.warnings.append(f"{self.ctx.where(line)}: {label}: dropped {mesh.dropped_degenerate} zero-area triangles")
+        shape.kind = "mesh"
+        shape.to_world = to_world
+        shape.vertices, shape.faces, shape.normals, shape.uvs = mesh.vertices, mesh.faces, mesh.normals, mesh.uvs
+        shape.filename = filename
 
     # -- emitters ------------------------------------------------------------------------------
     def emitter(self, node: Node, shape_index: int | None) -> int:
