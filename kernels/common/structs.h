@@ -103,13 +103,15 @@ typedef struct {
 #define LIGHT_POINT 1
 #define LIGHT_DIRECTIONAL 2
 #define LIGHT_CONSTANT 3
+#define LIGHT_SPOT 4
 
 #define LIGHT_CAUSTIC 1  // SMS connects to it (caustic_emitter_*)
 
 typedef struct {
-    float4 radiance;   // area, constant: radiance; point: intensity; directional: irradiance
-    float4 position;   // point: position
-    float4 direction;  // directional: direction the light travels
+    float4 radiance;   // area, constant: radiance; point, spot: intensity; directional: irradiance
+    float4 position;   // point, spot: position
+    float4 direction;  // directional: direction the light travels; spot: its axis
+    float4 spot;       // spot: cos(cutoff), cos(beam width), cutoff (radians), 1 / (cutoff - beam width)
     int kind;
     int shape;         // area: the emitting shape
     int flags;

@@ -32,9 +32,11 @@ inline Receiver receiver_from_request(__global const SMSRequest* rq) {
 typedef struct {
     vec3 p;
     vec3 n;          // area light: its normal; point light: unused (the chain decides)
-    vec3 radiance;   // area: radiance; point: intensity
+    vec3 radiance;   // area: radiance; point, spot: intensity (a spot's profile not applied)
     float weight;    // 1 / (pdf of choosing this light and this point), area measure for area lights
-    bool point;
+    int spot;        // a spot light's index, else -1: its profile depends on the chain's last
+                     // segment, known only once a walk has solved the chain
+    bool point;      // point or spot: a delta position
     bool valid;
 } LightPoint;
 
@@ -72,6 +74,7 @@ inline bool sphere_cap_toward_chains(const SceneData* sc, int shape, float2 u, P
 SIMD_SAFE_INLINE LightPoint sms_light_point(const SceneData* sc, Rng* rng) {
     LightPoint lp;
     lp.valid = false;
+    lp.spot = -1;
     int nl = sc->consts->num_lights, ncaustic = 0;
     for (int i = 0; i < nl; ++i) ncaustic += (sc->lights[i].flags & LIGHT_CAUSTIC) ? 1 : 0;
     float u = rng_next(rng);
@@ -94,6 +97,17 @@ SIMD_SAFE_INLINE LightPoint sms_light_point(const SceneData* sc, Rng* rng) {
         lp.p = v3_from4(L->position);
         lp.n = v3s(0.0f);
         lp.weight = (float)ncaustic;
+        lp.point = true;
+        lp.valid = true;
+        return lp;
+    }
+#endif
+#ifdef HAS_SPOT_LIGHT
+    if (L->kind == LIGHT_SPOT) {
+        lp.p = v3_from4(L->position);
+        lp.n = v3s(0.0f);
+        lp.weight = (float)ncaustic;
+        lp.spot = li;
         lp.point = true;
         lp.valid = true;
         return lp;
@@ -359,7 +373,8 @@ SIMD_SAFE_INLINE vec3 chain_throughput(const SceneData* sc, const RS(Chain)* ch,
 }
 
 // Contribution of a solved chain to the receiver, without the path throughput; 0 when the light
-// is occluded or faces away. *clamped is set when the geometry-term clamp applied.
+// is occluded, faces away, or is a spot whose cone misses the chain's last segment. *clamped is
+// set when the geometry-term clamp applied.
 SIMD_SAFE_INLINE vec3 sms_contribution(const SceneData* sc, const Receiver* rc, const RS(Chain)* ch, const LightPoint* lp, const CasterOffset* co,
                              const WalkConfig* wc, bool* clamped, bool* occluded, vec3* removed) {
     *clamped = false;
@@ -372,6 +387,14 @@ SIMD_SAFE_INLINE vec3 sms_contribution(const SceneData* sc, const Receiver* rc, 
     vec3 wl = to_light * (1.0f / dist);
     vec3 light_n = lp->point ? -wl : lp->n;
     if (!lp->point && !(v3_dot(lp->n, wl) < 0.0f)) return v3s(0.0f);  // one-sided emitter
+    vec3 radiance = lp->radiance;
+#ifdef HAS_SPOT_LIGHT
+    if (lp->spot >= 0) {
+        float profile = spot_falloff(&sc->lights[lp->spot], -wl);
+        if (!(profile > 0.0f)) return v3s(0.0f);  // outside the cone: no shadow ray
+        radiance = radiance * profile;
+    }
+#endif
     if (shadow_ray_blocked(sc, pl, RS(r3_to_f3)(last->gn), last->prim, wl, dist)) {
         *occluded = true;
         return v3s(0.0f);
@@ -403,7 +426,7 @@ SIMD_SAFE_INLINE vec3 sms_contribution(const SceneData* sc, const Receiver* rc, 
     vec3 d1 = v3_normalize(RS(r3_to_f3)(ch->v[0].p) - rc->x0);
     Material m0 = sc->materials[rc->material0];
     vec3 f0 = bsdf_eval(&m0, rc->base, rc->wi0_local, frame_to_local(rc->frame0, d1));
-    vec3 unit = f0 * chain_throughput(sc, ch, rc->x0, lp->p, co) * lp->radiance;
+    vec3 unit = f0 * chain_throughput(sc, ch, rc->x0, lp->p, co) * radiance;
     if (*clamped) *removed = unit * ((g_full - g) * lp->weight);
     return unit * (g * lp->weight);
 }

@@ -35,6 +35,17 @@ inline float area_light_pdf(const SceneData* sc, int li, vec3 ref, vec3 p, vec3 
 }
 #endif
 
+#ifdef HAS_SPOT_LIGHT
+// Mitsuba 3's spot profile of a unit direction d leaving the light: 1 inside the beam, falling
+// linearly in angle to 0 at the cutoff.
+inline float spot_falloff(__global const Light* L, vec3 d) {
+    float cos_theta = v3_dot(d, v3_from4(L->direction));
+    if (!(cos_theta > L->spot.x)) return 0.0f;
+    if (cos_theta >= L->spot.y) return 1.0f;
+    return m_saturate((L->spot.z - m_acos(m_clamp(cos_theta, -1.0f, 1.0f))) * L->spot.w);
+}
+#endif
+
 SIMD_SAFE_INLINE LightSample light_sample(const SceneData* sc, vec3 ref, float u_select, float2 u) {
     LightSample ls;
     ls.radiance = v3s(0.0f);
@@ -105,6 +116,20 @@ SIMD_SAFE_INLINE LightSample light_sample(const SceneData* sc, vec3 ref, float u
         ls.pdf = L->select_pdf;
         ls.delta = true;
         ls.radiance = v3_from4(L->radiance) * (1.0f / dist2);
+        break;
+    }
+#endif
+#ifdef HAS_SPOT_LIGHT
+    case LIGHT_SPOT: {
+        vec3 d = v3_from4(L->position) - ref;
+        float dist2 = v3_len2(d);
+        float dist = m_sqrt(dist2);
+        ls.p = v3_from4(L->position);
+        ls.wi = d * (1.0f / dist);
+        ls.dist = dist;
+        ls.pdf = L->select_pdf;
+        ls.delta = true;
+        ls.radiance = v3_from4(L->radiance) * (spot_falloff(L, -ls.wi) / dist2);
         break;
     }
 #endif

@@ -61,7 +61,7 @@ METHOD_SWITCHES = {"pt": {}, "sms": {}, "sms-unbiased": {"SMS_UNBIASED": 1}, "mn
 ALL_CONTENT = {
     "HAS_TRIANGLES", "HAS_RECTANGLE", "HAS_DISK", "HAS_SPHERE", "HAS_CYLINDER", "HAS_DIFFUSE", "HAS_CONDUCTOR",
     "HAS_ROUGHCONDUCTOR", "HAS_DIELECTRIC", "HAS_ROUGHDIELECTRIC", "HAS_TEXTURES", "HAS_NORMALMAP", "HAS_AREA_LIGHT",
-    "HAS_POINT_LIGHT", "HAS_DIRECTIONAL_LIGHT", "HAS_ENV_LIGHT",
+    "HAS_POINT_LIGHT", "HAS_SPOT_LIGHT", "HAS_DIRECTIONAL_LIGHT", "HAS_ENV_LIGHT",
 }
 
 
@@ -105,6 +105,7 @@ MARKERS = [
     (any_of("HAS_NORMALMAP"), r"\bnm_\w+"),
     (any_of("HAS_AREA_LIGHT"), r"\barea_light_pdf\b|case LIGHT_AREA\b"),
     (any_of("HAS_POINT_LIGHT"), r"case LIGHT_POINT\b|kind == LIGHT_POINT\b"),
+    (any_of("HAS_SPOT_LIGHT"), r"\bspot_falloff\b|case LIGHT_SPOT\b|kind == LIGHT_SPOT\b"),
     (any_of("HAS_DIRECTIONAL_LIGHT"), r"case LIGHT_DIRECTIONAL\b"),
     (any_of("HAS_ENV_LIGHT"), r"->env_light\b|case LIGHT_CONSTANT\b"),
     (any_of("CAUSTICS_LAYER"), r"\bout_caustic\b|\bcaustic_state\b"),

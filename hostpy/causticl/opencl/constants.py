@@ -43,6 +43,7 @@ LIGHT_AREA = 0
 LIGHT_POINT = 1
 LIGHT_DIRECTIONAL = 2
 LIGHT_CONSTANT = 3
+LIGHT_SPOT = 4
 LIGHT_CAUSTIC = 1
 
 # CameraParams.filter
@@ -83,7 +84,7 @@ MAT_KIND = {
     "dielectric": MAT_DIELECTRIC,
     "roughdielectric": MAT_ROUGHDIELECTRIC,
 }
-LIGHT_KIND = {"area": LIGHT_AREA, "point": LIGHT_POINT, "directional": LIGHT_DIRECTIONAL, "constant": LIGHT_CONSTANT}
+LIGHT_KIND = {"area": LIGHT_AREA, "point": LIGHT_POINT, "directional": LIGHT_DIRECTIONAL, "constant": LIGHT_CONSTANT, "spot": LIGHT_SPOT}
 TEX_KIND = {"bitmap": TEX_BITMAP, "checker": TEX_CHECKER, "tiles": TEX_TILES}
 
 

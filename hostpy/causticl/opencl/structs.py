@@ -64,7 +64,7 @@ FIELDS: dict[str, list[tuple[str, str]]] = {
     + _i("kind", "width", "height", "offset")
     + _f("tiles", "grout")
     + _i("nearest", "pad0"),
-    "Light": _f4("radiance", "position", "direction") + _i("kind", "shape", "flags") + _f("select_pdf"),
+    "Light": _f4("radiance", "position", "direction", "spot") + _i("kind", "shape", "flags") + _f("select_pdf"),
     "CameraParams": _f4("origin", "forward", "right", "up")
     + _i("full_width", "full_height", "crop_x", "crop_y", "width", "height", "filter")
     + _f("filter_stddev", "near_clip", "far_clip")

@@ -65,8 +65,10 @@ def scene_at(scene: Scene, frame: int) -> Scene:
             e = out.emitters[i]
             if e.kind == "area" and e.shape is not None:
                 _move_shape(out.shapes[e.shape], m)
-            elif e.kind == "point":
+            elif e.kind in ("point", "spot"):
                 e.position = m[:3, :3] @ np.asarray(e.position, float) + m[:3, 3]
+                if e.kind == "spot":  # rigid keys: the axis turns with the light
+                    e.direction = m[:3, :3] @ np.asarray(e.direction, float)
             elif e.kind == "directional":
                 e.direction = m[:3, :3] @ np.asarray(e.direction, float)
         else:

@@ -229,10 +229,10 @@ def check_colors(scene: model.Scene, where: str) -> None:
             if m.is_dielectric:
                 _check_albedo(where, f"{label} specular_transmittance", m.specular_transmittance)
     for i, e in enumerate(scene.emitters):
-        value = {"point": e.intensity, "directional": e.irradiance}.get(e.kind, e.radiance)
+        value = {"point": e.intensity, "spot": e.intensity, "directional": e.irradiance}.get(e.kind, e.radiance)
         v = np.asarray(value, dtype=np.float64)
         if not np.all((v >= 0.0) & (v <= MAX_EMISSION)):
-            word = {"point": "intensity", "directional": "irradiance"}.get(e.kind, "radiance")
+            word = {"point": "intensity", "spot": "intensity", "directional": "irradiance"}.get(e.kind, "radiance")
             raise InputError(f"{where}: emitter {e.name or i} {word} {v.tolist()} must lie within 0..{MAX_EMISSION:g} (the limit on emission)")
 
 
@@ -252,7 +252,7 @@ def check_magnitudes(scene: model.Scene, where: str) -> None:
         elif s.kind == "mesh" and s.vertices is not None:
             _check_magnitude(where, f"{label} vertices", s.vertices)
     for i, e in enumerate(scene.emitters):
-        if e.kind == "point":
+        if e.kind in ("point", "spot"):
             _check_magnitude(where, f"emitter {e.name or i} position", e.position)
 
 
@@ -262,7 +262,7 @@ def check_magnitudes(scene: model.Scene, where: str) -> None:
 
 SHAPE_KINDS = ("rectangle", "disk", "sphere", "cylinder", "mesh")
 MATERIAL_KINDS = ("diffuse", "conductor", "roughconductor", "dielectric", "roughdielectric")
-EMITTER_KINDS = ("area", "point", "directional", "constant")
+EMITTER_KINDS = ("area", "point", "spot", "directional", "constant")
 TEXTURE_KINDS = ("constant", "bitmap", "checker", "tiles")
 TEXTURE_FILTERS = ("bilinear", "nearest")
 DISTRIBUTIONS = ("beckmann", "ggx")
@@ -486,8 +486,11 @@ def check_emitter_fields(scene: model.Scene, i: int, e, where: str) -> None:
         setattr(e, name, _vec3(where, f"{label} {name}", getattr(e, name)))
     if e.kind == "area" and not (is_int(e.shape) and 0 <= e.shape < len(scene.shapes)):
         raise InputError(one_line(f"{where}: {label}: area light attached to shape {_short(e.shape)}, but the scene has {len(scene.shapes)} shapes"))
-    if e.kind == "directional" and not np.linalg.norm(e.direction) > 0.0:
+    if e.kind in ("directional", "spot") and not np.linalg.norm(e.direction) > 0.0:
         raise InputError(f"{where}: {label} direction is zero")
+    if e.kind == "spot":
+        cutoff = _real(where, f"{label} cutoff_angle", e.cutoff_angle, lambda f: 0.0 < f <= 180.0, "an angle in degrees within (0, 180]")
+        _real(where, f"{label} beam_width", e.beam_width, lambda f: 0.0 <= f <= cutoff, f"an angle in degrees within [0, cutoff_angle = {cutoff:g}]")
     _flag(where, f"{label} caustic", e.caustic)
     _flag(where, f"{label} caustic_multi", e.caustic_multi)
 
@@ -525,7 +528,7 @@ def check_model(scene: model.Scene, where: str) -> None:
 
 
 def emitter_power(e: model.Emitter) -> float:
-    value = {"point": e.intensity, "directional": e.irradiance}.get(e.kind, e.radiance)
+    value = {"point": e.intensity, "spot": e.intensity, "directional": e.irradiance}.get(e.kind, e.radiance)
     return float(np.max(np.asarray(value, dtype=np.float64)))
 
 
@@ -535,7 +538,7 @@ def light_warning(scene: model.Scene, where: str) -> str | None:
     if any(emitter_power(e) > 0.0 for e in scene.emitters):
         return None
     what = "no light" if not scene.emitters else f"no light with power above zero ({len(scene.emitters)} emitters, all of zero power)"
-    return f"{where}: the scene has {what}: the image will be black (give a shape an area emitter, or add a point, directional or constant emitter, with radiance above zero)"
+    return f"{where}: the scene has {what}: the image will be black (give a shape an area emitter, or add a point, spot, directional or constant emitter, with radiance above zero)"
 
 
 def validate_scene(scene: model.Scene, where: str) -> None:

@@ -9,7 +9,7 @@ otherwise the category is inferred:
   one with alpha at most NEAR_SPECULAR_MAX_ALPHA), and that are not lights. They may be the
   first vertex of a chain (caster_multi) and a later one (bouncer) too.
 - receivers: every other shape that is not a light.
-- caustic emitters: point and directional lights, and area lights that are small relative to
+- caustic emitters: point, spot and directional lights, and area lights that are small relative to
   the scene (see SMALL_EMITTER_SIZE_RATIO). Constant (environment) light never is.
 """
 
@@ -99,7 +99,7 @@ def emitter_size_ratio(scene: model.Scene, e: model.Emitter) -> float | None:
 
 
 def _is_small_emitter(scene: model.Scene, e: model.Emitter) -> bool:
-    if e.kind in ("point", "directional"):
+    if e.kind in ("point", "spot", "directional"):
         return True
     if e.kind == "area":
         return emitter_size_ratio(scene, e) < SMALL_EMITTER_SIZE_RATIO
@@ -171,7 +171,7 @@ def describe_inference(scene: model.Scene) -> list[str]:
         + ("" if src.get("casters") != "inferred" else f" (specular, or rough with alpha <= {NEAR_SPECULAR_MAX_ALPHA})"),
         f"receivers: {src.get('receivers', 'not resolved')}" + ("" if src.get("receivers") != "inferred" else " (every non-caster that is not a light)"),
         f"caustic emitters: {src.get('emitters', 'not resolved')}"
-        + ("" if src.get("emitters") != "inferred" else f" (point, directional, and area lights under {SMALL_EMITTER_SIZE_RATIO:.0%} of the scene diagonal)"),
+        + ("" if src.get("emitters") != "inferred" else f" (point, spot, directional, and area lights under {SMALL_EMITTER_SIZE_RATIO:.0%} of the scene diagonal)"),
     ]
     light_shapes = {e.shape: i for i, e in enumerate(scene.emitters) if e.kind == "area"}
     for i, s in enumerate(scene.shapes):

@@ -107,14 +107,20 @@ class Material:
 
 @dataclass
 class Emitter:
-    """kind: area (attached to a shape) | point | directional | constant (environment)."""
+    """kind: area (attached to a shape) | point | spot | directional | constant (environment).
+
+    A spot (Mitsuba 3's) is a point light whose intensity is full within `beam_width` degrees of
+    its axis `direction` and falls linearly in angle to 0 at `cutoff_angle` degrees.
+    """
 
     kind: str
     radiance: np.ndarray = field(default_factory=lambda: np.ones(3))  # area, constant
-    intensity: np.ndarray = field(default_factory=lambda: np.ones(3))  # point (W/sr)
+    intensity: np.ndarray = field(default_factory=lambda: np.ones(3))  # point, spot (W/sr)
     irradiance: np.ndarray = field(default_factory=lambda: np.ones(3))  # directional
-    position: np.ndarray = field(default_factory=lambda: np.zeros(3))  # point
-    direction: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 1.0]))  # directional: travel dir
+    position: np.ndarray = field(default_factory=lambda: np.zeros(3))  # point, spot
+    direction: np.ndarray = field(default_factory=lambda: np.array([0.0, 0.0, 1.0]))  # directional: travel dir; spot: axis
+    cutoff_angle: float = 20.0  # spot, degrees (Mitsuba's default)
+    beam_width: float = 15.0  # spot, degrees (Mitsuba's default: 3/4 of the cutoff)
     shape: int | None = None  # area: index of the shape in Scene.shapes
     caustic: bool | None = None  # SMS samples it (caustic_emitter_single or _multi); None = inferred
     caustic_multi: bool | None = None  # caustic_emitter_multi: flagged for multi-bounce chains (implies caustic)

@@ -38,6 +38,7 @@ _MATERIAL_SWITCH = {
 _LIGHT_SWITCH = {
     "area": "HAS_AREA_LIGHT",
     "point": "HAS_POINT_LIGHT",
+    "spot": "HAS_SPOT_LIGHT",
     "directional": "HAS_DIRECTIONAL_LIGHT",
     "constant": "HAS_ENV_LIGHT",
 }

@@ -405,16 +405,36 @@ def _triangle_arrays(geo: _Geometry) -> dict[str, np.ndarray]:
 def emitter_power(scene: Scene, e) -> float:
     """Emitted power of an emitter (mean over the colour channels), the light-selection weight of
     next-event estimation: area lights pi L A (one-sided, cosine-weighted), point lights 4 pi I,
-    and the lights without a shape over the scene's bounding disk (directional: pi R^2 E) or
+    spot lights I times the solid angle their profile weights (spot_solid_angle), and the lights without a shape over the scene's bounding disk (directional: pi R^2 E) or
     sphere (constant environment: 4 pi^2 R^2 L), as pbrt-v4's power light sampler does."""
     if e.kind == "area":
         return math.pi * float(np.mean(e.radiance)) * shape_area(scene.shapes[e.shape])
     if e.kind == "point":
         return 4.0 * math.pi * float(np.mean(e.intensity))
+    if e.kind == "spot":
+        return spot_solid_angle(e.cutoff_angle, e.beam_width) * float(np.mean(e.intensity))
     r = 0.5 * scene_diagonal(scene)
     if e.kind == "directional":
         return math.pi * r * r * float(np.mean(e.irradiance))
     return 4.0 * math.pi * math.pi * r * r * float(np.mean(e.radiance))
+
+
+def spot_solid_angle(cutoff_deg: float, beam_deg: float) -> float:
+    """The integral of a spot's profile over the sphere: 2 pi (1 - cos b) over the beam, plus the
+    linear ramp from the beam width b to the cutoff c, which integrates to
+    2 pi [1 - (sin c - sin b) / (c - b)] in all (2 pi (1 - cos c) as b reaches c)."""
+    c, b = math.radians(cutoff_deg), math.radians(beam_deg)
+    if c - b < 1e-6:
+        return 2.0 * math.pi * (1.0 - math.cos(c))
+    return 2.0 * math.pi * (1.0 - (math.sin(c) - math.sin(b)) / (c - b))
+
+
+def spot_params(cutoff_deg: float, beam_deg: float) -> np.ndarray:
+    """Light.spot: cos(cutoff), cos(beam width), cutoff in radians, 1 / (cutoff - beam width);
+    a beam as wide as the cutoff has no ramp, and a large finite slope keeps 0 * slope finite."""
+    c, b = math.radians(cutoff_deg), math.radians(beam_deg)
+    slope = 1.0 / (c - b) if c - b > 1e-6 else 1e30
+    return np.array([math.cos(c), math.cos(b), c, slope], dtype=np.float32)
 
 
 def light_select_pdfs(scene: Scene) -> np.ndarray:
@@ -446,6 +466,9 @@ def _light_array(scene: Scene) -> tuple[np.ndarray, int]:
             r["radiance"] = _f4(e.radiance)
         elif e.kind == "point":
             r["radiance"], r["position"] = _f4(e.intensity), _f4(e.position)
+        elif e.kind == "spot":
+            r["radiance"], r["position"], r["direction"] = _f4(e.intensity), _f4(e.position), _f4(_unit(e.direction))
+            r["spot"] = spot_params(e.cutoff_angle, e.beam_width)
         else:
             r["radiance"], r["direction"] = _f4(e.irradiance), _f4(_unit(e.direction))
         if e.kind == "constant":
@@ -475,7 +498,7 @@ def host_scene(scene: Scene, features: FeatureSet, frame: int = 0, normalmap_cac
     check_area_lights(scene)
     shapes, geo, lo, hi = _shape_array(scene)
     for e in scene.emitters:
-        if e.kind == "point":
+        if e.kind in ("point", "spot"):
             lo, hi = np.minimum(lo, e.position), np.maximum(hi, e.position)
     radius = 0.5 * float(np.linalg.norm(hi - lo)) if np.all(np.isfinite(lo)) else 1.0
 

@@ -333,6 +333,8 @@ class SceneBuilder:
                 raise self.ctx.error(p.line_of("position"), "<emitter type='point'>: give either position or to_world")
             e.position = tf.transform_point(m, np.zeros(3)) if m is not None else p.vec3("position", (0.0, 0.0, 0.0))
             e.intensity = p.color("intensity", 1.0)
+        elif kind == "spot":
+            self._spot(e, p, node)
         elif kind == "directional":
             m = p.transform("to_world")
             if m is not None and p.has("direction"):
@@ -346,10 +348,36 @@ class SceneBuilder:
         elif kind == "constant":
             e.radiance = p.color("radiance", 1.0)
         else:
-            raise self.ctx.error(node.line, f"<emitter type='{kind}'> is not supported (area, point, directional, constant)")
+            raise self.ctx.error(node.line, f"<emitter type='{kind}'> is not supported (area, point, spot, directional, constant)")
         p.finish()
         self.scene.emitters.append(e)
         return index
+
+    def _spot(self, e: model.Emitter, p: Props, node: Node) -> None:
+        """Mitsuba 3's spot: at the origin of to_world, along its +z, intensity, cutoff_angle and
+        beam_width in degrees (defaults 20 and 3/4 of the cutoff)."""
+        if p.has("texture"):
+            p.plugin("texture")
+            raise self.ctx.error(p.line_of("texture"), f"{p.where('texture')}: a projected texture is not supported")
+        m = p.transform("to_world")
+        m = np.eye(4) if m is None else m
+        lin = m[:3, :3]
+        gram = lin.T @ lin
+        scale2 = float(np.max(np.diag(gram)))
+        # The profile is taken in the light's frame; under a similarity that is the angle to the
+        # axis, under a non-uniform scale or shear the cone would be elliptic.
+        if not (np.isfinite(m).all() and scale2 > 0 and np.abs(gram - np.eye(3) * np.mean(np.diag(gram))).max() <= tf.ISOTROPY_RTOL * scale2):
+            raise self.ctx.error(p.line_of("to_world"), f"{p.where('to_world')}: must be a rotation, translation and uniform scale (a spot's cone stays circular)")
+        e.position = tf.transform_point(m, np.zeros(3))
+        axis = lin @ np.array([0.0, 0.0, 1.0])
+        e.direction = axis / np.linalg.norm(axis)
+        e.intensity = p.color("intensity", 1.0)
+        e.cutoff_angle = p.float("cutoff_angle", 20.0)
+        e.beam_width = p.float("beam_width", e.cutoff_angle * 0.75)
+        if not 0.0 < e.cutoff_angle <= 180.0:
+            raise self.ctx.error(p.line_of("cutoff_angle"), f"{p.where('cutoff_angle')}: {e.cutoff_angle:g} must lie within (0, 180] degrees")
+        if not 0.0 <= e.beam_width <= e.cutoff_angle:
+            raise self.ctx.error(p.line_of("beam_width"), f"{p.where('beam_width')}: {e.beam_width:g} must lie within [0, cutoff_angle = {e.cutoff_angle:g}] degrees")
 
     # -- materials -----------------------------------------------------------------------------
     def _default_material(self, emitting: bool = False) -> int:

@@ -27,7 +27,7 @@ FORMAT_VERSION = 1
 SHAPE_KINDS = ("rectangle", "disk", "sphere", "cylinder", "mesh")
 MATERIAL_KINDS = ("diffuse", "conductor", "roughconductor", "dielectric", "roughdielectric")
 TEXTURE_KINDS = ("constant", "bitmap", "checker", "tiles")
-EMITTER_KINDS = ("point", "directional", "constant")
+EMITTER_KINDS = ("point", "spot", "directional", "constant")
 ANIMATION_KINDS = ("rotate", "translate", "blur")
 PROCEDURAL_NORMALMAP_KINDS = ("gaussian",)
 LINEAR_IMAGE_SUFFIXES = (".exr", ".hdr", ".pfm")
@@ -351,13 +351,22 @@ class _TomlLoader:
         if kind == "point":
             e.position = t.vector("position", default=[0, 0, 0])
             e.intensity = t.color("intensity", 1.0)
-        elif kind == "directional":
+        elif kind in ("directional", "spot"):
             d = t.vector("direction", default=[0, 0, 1])
             n = float(np.linalg.norm(d))
             if not n > 0:
                 raise t.err("direction", "has zero length")
             e.direction = d / n
-            e.irradiance = t.color("irradiance", 1.0)
+            if kind == "spot":
+                e.position = t.vector("position", default=[0, 0, 0])
+                e.intensity = t.color("intensity", 1.0)
+                e.cutoff_angle = t.number("cutoff_angle", 20.0, positive=True)
+                e.beam_width = t.number("beam_width", 0.75 * e.cutoff_angle, nonnegative=True)
+                if e.cutoff_angle > 180.0 or e.beam_width > e.cutoff_angle:
+                    raise t.err("beam_width" if e.cutoff_angle <= 180.0 else "cutoff_angle",
+                                f"needs 0 <= beam_width <= cutoff_angle <= 180 degrees (got {e.beam_width:g} and {e.cutoff_angle:g})")
+            else:
+                e.irradiance = t.color("irradiance", 1.0)
         else:
             e.radiance = t.color("radiance", 1.0)
         t.finish()

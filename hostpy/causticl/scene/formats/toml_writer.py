@@ -187,6 +187,9 @@ def _emitter_lines(e: model.Emitter, scene: model.Scene) -> list[str]:
     out = ["[[emitters]]", f"kind = {_value(e.kind)}", f"name = {_value(e.name)}"]
     if e.kind == "point":
         out += [f"position = {_value(e.position)}", f"intensity = {_value(e.intensity)}"]
+    elif e.kind == "spot":
+        out += [f"position = {_value(e.position)}", f"direction = {_value(e.direction)}", f"intensity = {_value(e.intensity)}",
+                f"cutoff_angle = {_value(float(e.cutoff_angle))}", f"beam_width = {_value(float(e.beam_width))}"]
     elif e.kind == "directional":
         out += [f"direction = {_value(e.direction)}", f"irradiance = {_value(e.irradiance)}"]
     else:
