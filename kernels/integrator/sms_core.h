@@ -432,7 +432,7 @@ SIMD_SAFE_INLINE vec3 sms_contribution(const SceneData* sc, const Receiver* rc, 
 }
 
 // Direction from x0 to the first vertex: what identifies a solution (with the chain length).
-inline vec3 chain_direction(const Receiver* rc, const RS(Chain)* ch) { return v3_normalize(RS(r3_to_f3)(ch->v[0].p) - rc->x0); }
+inline vec3 chain_direction(const Receiver* rc, const RS(Chain)* ch) { return v3_normalize(RS(r3_to_f3)(ch->root) - rc->x0); }
 
 // Two first vertices that agree to this many units in the last place of their coordinates are
 // one solution (walk_impl.h's WALK_ROOT_ULPS).
@@ -451,7 +451,7 @@ inline float resolution_angle(vec3 x0, vec3 p, float eps) {
 // Same chain length and directions within the threshold (1 - cos) or within the resolution
 // angle (compared as a chord, |a - b|^2 = 2 (1 - cos), which float resolves at small angles).
 inline bool same_solution(vec3 a, int ka, vec3 b, int kb, float threshold, float res) {
-    return ka == kb && (m_abs(v3_dot(a, b) - 1.0f) < threshold || v3_len2(a - b) < res * res);
+    return ka == kb && v3_len2(a - b) < m_max(2.0f * threshold, res * res);
 }
 
 // The resolution angle of a solution's first vertex seen from x0, at the walk's precision.

@@ -63,6 +63,10 @@ typedef struct {
 
 typedef struct {
     RS(MVertex) v[MAX_CHAIN];
+    // The first vertex's root as the last Newton step predicts it (v[0].p until a walk converges):
+    // walks that converge to one root stop up to the convergence test's step bound apart, their
+    // predictions agree to its square, so solutions are told apart by it (sms_core.h).
+    rfloat3 root;
     int k;  // vertices in the chain
 } RS(Chain);
 
@@ -449,6 +453,7 @@ SIMD_SAFE_INLINE int RS(trace_chain)(const SceneData* sc, rfloat3 x0, vec3 x0_ng
         origin = v->p;
         skip = v->prim;
     }
+    ch->root = ch->v[0].p;
     return WALK_OK;
 }
 
@@ -525,7 +530,7 @@ SIMD_SAFE_INLINE bool RS(predicts_known)(const RS(Chain)* ch, rfloat3 x0, const 
     float res = dist > RL(0.0) ? (float)(WALK_ROOT_ULPS * R_EPS * coord / dist) : INF_F;
     for (int j = 0; j < wp->known_n; ++j) {
         vec3 e = wp->known_dir[j];
-        if (wp->known_k[j] == ch->k && (m_abs(v3_dot(d, e) - 1.0f) < wp->known_threshold || v3_len2(d - e) < res * res)) return true;
+        if (wp->known_k[j] == ch->k && v3_len2(d - e) < m_max(2.0f * wp->known_threshold, res * res)) return true;
     }
     return false;
 }
@@ -566,7 +571,10 @@ SIMD_SAFE_INLINE int RS(walk)(const SceneData* sc, rfloat3 x0, vec3 x0_ng, int x
         // near a fold the constraint is flat, and a whole neighbourhood of the double root
         // passes the residual test; counting each point of it as a distinct solution
         // multiplies the (large) contribution there.
-        if (small && RS(step_within_threshold)(ch, x0, dx, wp->threshold)) return RS(event_types_ok)(ch, x0, xl) ? WALK_OK : WALK_WRONG_EVENT;
+        if (small && RS(step_within_threshold)(ch, x0, dx, wp->threshold)) {
+            ch->root = ch->v[0].p - (ch->v[0].dp_du * dx[0].x + ch->v[0].dp_dv * dx[0].y);
+            return RS(event_types_ok)(ch, x0, xl) ? WALK_OK : WALK_WRONG_EVENT;
+        }
         if (RS(predicts_known)(ch, x0, dx, wp)) return WALK_DUPLICATE;
         if (it >= wp->max_iterations) return small ? WALK_SINGULAR : WALK_BUDGET;
         // This last step is still taken: it lands within rounding noise of the solution.

@@ -110,7 +110,7 @@ __kernel void reuse_record(SCENE_ARGS, __global const SMSRequest* requests, int 
                 bool seed_ok;
                 vec3 d0 = trial_direction(&sc, &rc, c, lp.p, false, &rng);
                 if (sms_walk_from(&sc, &rc, d0, c, co.m, lp.p, &wc, true, &rng, &ch, st, &seed_ok) != WALK_OK) continue;
-                float4 rec = v4_from3(RS(r3_to_f3)(ch.v[0].p), as_float(rec_pack(c, rc.depth0, ch.k, 0)));
+                float4 rec = v4_from3(RS(r3_to_f3)(ch.root), as_float(rec_pack(c, rc.depth0, ch.k, 0)));
                 if (!record_list_add(list, &nrec, REUSE_SCRATCH, rec, anchor, dedup_threshold)) dropped += 1;
             }
         }
@@ -142,7 +142,7 @@ __kernel void reuse_record(SCENE_ARGS, __global const SMSRequest* requests, int 
             RS(Chain) ch;
             bool seed_ok;
             if (sms_walk_from(&sc, &anchor_rc[q], d0, c, co.m, anchor_lp[q].p, &resolve, false, &rng, &ch, st, &seed_ok) != WALK_OK) continue;
-            float4 solved = v4_from3(RS(r3_to_f3)(ch.v[0].p), as_float(rec_pack(c, rec_depth(rec), ch.k, age)));
+            float4 solved = v4_from3(RS(r3_to_f3)(ch.root), as_float(rec_pack(c, rec_depth(rec), ch.k, age)));
             if (!record_list_add(list, &nrec, REUSE_SCRATCH, solved, anchor_p[q], dedup_threshold)) dropped += 1;
         }
     }
@@ -262,8 +262,11 @@ __kernel void reuse_pass(SCENE_ARGS, __global const SMSRequest* requests, int sl
             if (e != WALK_OK) continue;
             if (!solution_set_add(&set, chain_direction(&rc, &ch), ch.k, wc.uniqueness, chain_resolution(&rc, &ch))) continue;
             if (progressive && j >= nown) {
-                float4 rec = v4_from3(RS(r3_to_f3)(ch.v[0].p), as_float(rec_pack(c, rc.depth0, ch.k, 0)));
-                if (!record_list_add(fresh, &nfresh, REUSE_SCRATCH, rec, rc.x0, dedup_threshold)) fresh_dropped += 1;
+                float4 rec = v4_from3(RS(r3_to_f3)(ch.root), as_float(rec_pack(c, rc.depth0, ch.k, 0)));
+                // Distinct by the solutions' identity (the set's), not by the coarser threshold
+                // that merges a range's records: two distinct solutions closer than that would
+                // keep only one record, and the other would be found fresh at every sample.
+                if (!record_list_add(fresh, &nfresh, REUSE_SCRATCH, rec, rc.x0, wc.uniqueness)) fresh_dropped += 1;
             }
             vec3 rm;
             est += solution_contribution(&sc, &rc, &ch, &lp, &co, &wc, st, &rm);

@@ -77,3 +77,16 @@ def test_unbiased_sms_matches_long_pt(name, film, pt_spp, pt_seeds, sms_spp, sms
     sms_se = sms.std(ddof=1) / np.sqrt(len(sms))
     se = np.hypot(pt_se, sms_se)
     assert abs(sms.mean() - pt) < 3.0 * se, (name, sms.mean(), sms_se, pt, pt_se)
+
+
+@pytest.mark.slow
+def test_biased_sms_with_many_trials_reaches_the_unbiased_energy():
+    # Biased SMS sums the distinct solutions its trials find; with enough trials that is all of
+    # them, if the identity tells close pairs apart without counting one root twice. With the
+    # converged vertices as identity, 1 - cos < 1e-5 gave 0.943 of the unbiased energy here and
+    # 1e-7 gave 2.4x (two walks to one root stop up to ~2e-4 rad apart); with the roots that the
+    # last Newton step predicts, 1e-7 gives 1.007. Clamp off on both: the same target.
+    sc = apply_overrides(load_scene("plane", width=32, height=18), {"sms.clamp_geometry": "false"})
+    ref = caustic_mean(sc, "sms-unbiased", 512, 1)
+    sms = caustic_mean(apply_overrides(sc, {"sms.trials": "1024"}), "sms", 8, 3)
+    assert 0.97 < sms / ref < 1.04, (sms, ref)

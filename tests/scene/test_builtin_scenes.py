@@ -344,11 +344,11 @@ def test_slab_border_closes_the_glass():
 
 RENDER = {
     # name: method, spp, max_depth, (solver, uniqueness threshold), max_trials, max_chain, twostage, (phase1_spp, size)
-    "ring": ("sms-unbiased", 200, 64, (1e-5, 1e-4), 100000, 1, False, (2, 2)),
-    "ring-normalmapped": ("sms", 200, 64, (1e-5, 1e-4), 100000, 1, True, (2, 2)),
-    "plane": ("sms", 32, 6, (1e-5, 1e-5), 10000000, 1, True, (1, 2)),
-    "sphere": ("sms", 32, 6, (1e-5, 1e-5), 10000000, 1, True, (2, 2)),
-    "slab": ("sms", 32, 8, (1e-5, 1e-5), 10000000, 2, False, (1, 2)),
+    "ring": ("sms-unbiased", 200, 64, (1e-5, 1e-7), 100000, 1, False, (2, 2)),
+    "ring-normalmapped": ("sms", 200, 64, (1e-5, 1e-7), 100000, 1, True, (2, 2)),
+    "plane": ("sms", 32, 6, (1e-5, 1e-7), 10000000, 1, True, (1, 2)),
+    "sphere": ("sms", 32, 6, (1e-5, 1e-7), 10000000, 1, True, (2, 2)),
+    "slab": ("sms", 32, 8, (1e-5, 1e-7), 10000000, 2, False, (1, 2)),
     "plane-rough": ("sms", 32, 6, (1e-4, 1e-4), 10000000, 1, True, (1, 4)),
     "moving-light": ("sms", 32, 6, (1e-5, 1e-5), 10000000, 1, True, (2, 4)),
     "deforming": ("sms", 32, 6, (1e-5, 1e-5), 10000000, 1, True, (1, 2)),

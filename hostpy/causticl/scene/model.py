@@ -220,7 +220,8 @@ class SMSParams:
     max_trials: int = 100000  # cap for the unbiased Bernoulli loop (counted when hit)
     max_iterations: int = 20
     solver_threshold: float = 1e-5
-    uniqueness_threshold: float = 1e-5
+    # 1 - cos between two solutions' predicted roots below which they are one (sms_core.h)
+    uniqueness_threshold: float = 1e-7
     constraint: str = "angle"  # angle | halfvector
     twostage: bool | None = None  # None = on where casters carry normal maps
     # The reference's variance clamp |det dx1/dx2| <= 1 (a dimensionless area ratio, so the same
