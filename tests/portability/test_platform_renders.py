@@ -14,6 +14,8 @@ import numpy as np
 import pytest
 from scipy import stats
 
+from causticl.scene import scenes
+
 from platforms import METHODS, RENDER_PLATFORMS, render_tiny, skip_unless_present
 
 SIZE = (16, 12)
@@ -59,12 +61,35 @@ def welch_t(x: np.ndarray, y: np.ndarray) -> tuple[np.ndarray, np.ndarray]:
     return t, dof
 
 
+def assert_agree(method: str, other: str, scene: str = "ring") -> None:
+    per = {}
+    for p in ("pocl", other):
+        rows = []
+        for s in range(SEEDS):
+            img, st = render_tiny(p, method, width=SIZE[0], height=SIZE[1], spp=SPP, seed=s, scene=scene)
+            assert np.isfinite(img).all() and st["nonfinite_samples"] == 0, (p, scene, method, s)
+            rows.append(block_luminance(img))
+        per[p] = np.stack(rows)
+    t, dof = welch_t(per["pocl"], per[other])
+    limit = stats.t.ppf(1.0 - FAMILY_ALPHA / (2 * t.size), np.maximum(dof, 1.0))
+    worst = int(np.argmax(np.abs(t) / limit))
+    assert (np.abs(t) <= limit).all(), f"{scene}, block {worst}: t = {t[worst]:.2f} beyond {limit[worst]:.2f} (PoCL {per['pocl'][:, worst].mean():.4g}, {other} {per[other][:, worst].mean():.4g})"
+
+
 @pytest.mark.parametrize("other", [p for p in RENDER_PLATFORMS if p != "pocl"])
 @pytest.mark.parametrize("method", METHODS)
 def test_agrees_with_pocl(method, other):
     skip_unless_present(other)
-    per = {p: np.stack([block_luminance(render_tiny(p, method, width=SIZE[0], height=SIZE[1], spp=SPP, seed=s)[0]) for s in range(SEEDS)]) for p in ("pocl", other)}
-    t, dof = welch_t(per["pocl"], per[other])
-    limit = stats.t.ppf(1.0 - FAMILY_ALPHA / (2 * t.size), np.maximum(dof, 1.0))
-    worst = int(np.argmax(np.abs(t) / limit))
-    assert (np.abs(t) <= limit).all(), f"block {worst}: t = {t[worst]:.2f} beyond {limit[worst]:.2f} (PoCL {per['pocl'][:, worst].mean():.4g}, {other} {per[other][:, worst].mean():.4g})"
+    assert_agree(method, other)
+
+
+# Every built-in scene with every method: each builds its own programs (its features), which
+# takes 20-50 s a program on Intel's compiler, so the matrix is in the slow set; the default set
+# keeps the ring above.
+@pytest.mark.slow
+@pytest.mark.parametrize("other", [p for p in RENDER_PLATFORMS if p != "pocl"])
+@pytest.mark.parametrize("method", METHODS)
+@pytest.mark.parametrize("scene", scenes())
+def test_builtin_scene_agrees_with_pocl(scene, method, other):
+    skip_unless_present(other)
+    assert_agree(method, other, scene)

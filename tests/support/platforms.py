@@ -39,8 +39,8 @@ def skip_unless_present(word: str):
         pytest.skip(how)
 
 
-def render_tiny(platform: str, method: str, *, width: int, height: int, spp: int, seed: int):
-    """Image (float64) and stats of a built-in `ring` render on the platform's device."""
-    scene = causticl.load_scene("ring", width=width, height=height)
+def render_tiny(platform: str, method: str, *, width: int, height: int, spp: int, seed: int, scene: str = "ring"):
+    """Image (float64) and stats of a built-in scene's render (`ring` unless named) on the platform's device."""
+    scene = causticl.load_scene(scene, width=width, height=height)
     r = causticl.render(scene, method=method, spp=spp, seed=seed, device=platform, progress=False)
     return np.asarray(r.image, np.float64), r.stats
