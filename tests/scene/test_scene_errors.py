@@ -255,7 +255,7 @@ def test_absurd_film_sizes(tmp_path):
     ('<shape type="sphere">\n<bsdf type="plastic"/></shape>', r":4: <bsdf type='plastic'> is not supported"),
     ('<shape type="sphere"><bsdf type="roughconductor">\n<float name="alpah" value="0.1"/></bsdf></shape>',
      r":4: <bsdf type='roughconductor'>: property 'alpah' is not supported by causticl"),
-    ('\n<shape type="shapegroup"/>', r":4: <shape type='shapegroup'> is not supported"),
+    ('\n<shape type="bsplinecurve"/>', r":4: <shape type='bsplinecurve'> is not supported"),
     ('\n<include filename="other.xml"/>', r":4: <include> is not supported"),
     ('\n<foo/>', r":4: unknown element <foo> in <scene>"),
     ('<shape type="sphere">\n<ref id="nothing"/></shape>', r":4: <ref id='nothing'> refers to an id that is not defined"),

@@ -19,6 +19,7 @@ from causticl.scene import ior as ior_tables
 from causticl.scene import model
 from causticl.scene import transform as tf
 from causticl.scene.checks import check_crop, check_film, gray_texture, role_flags
+from causticl.scene.formats.mitsuba_instances import ROLE_PROPS, InstanceCopy, Instancing
 from causticl.scene.formats.mitsuba_tree import Node, Props, XmlDocument, float_of
 from causticl.scene.meshes import cube_mesh, load_mesh
 
@@ -47,6 +48,7 @@ class SceneBuilder:
         self.material_of_node: dict[int, int] = {}
         self.default_material: dict[bool, int] = {}  # by whether the shape emits
         self.material_stack: list[Node] = []  # BSDFs being converted, to catch circular refs
+        self.instancing = Instancing(doc, self.shape)
 
     # -- integrator ----------------------------------------------------------------------------
     def integrator(self, node: Node) -> None:
@@ -227,54 +229,39 @@ class SceneBuilder:
         p.finish()
 
     # -- shapes --------------------------------------------------------------------------------
-    def shape(self, node: Node) -> None:
+    def shape(self, node: Node, copy: InstanceCopy | None = None) -> None:
+        """A shape element; with `copy`, a shapegroup member as one instance places it (its
+        to_world composed with the instance's, its name and roles the copy's)."""
         self.doc.check_attrs(node, {"type", "id"})
         kind = node.attrs.get("type")
+        if kind in ("shapegroup", "instance") and copy is None:
+            (self.instancing.group if kind == "shapegroup" else self.instancing.instance)(node)
+            return
         index = len(self.scene.shapes)
-        name = node.attrs.get("id") or f"{kind}_{index}"
+        name = copy.name if copy else node.attrs.get("id") or f"{kind}_{index}"
+        desc = copy.desc(node) if copy else node.desc()
         p = Props(self.doc, node)
         m = p.transform("to_world")
         to_world = np.eye(4) if m is None else m
         where_tw = p.line_of("to_world")
+        if copy is not None:
+            to_world, where_tw = copy.to_world @ to_world, copy.line
         if not np.isfinite(to_world).all():
-            raise self.ctx.error(where_tw, f"{node.desc()} to_world has a value that is not finite (a scale, rotation or translation of inf or NaN)")
+            raise self.ctx.error(where_tw, f"{desc} to_world has a value that is not finite (a scale, rotation or translation of inf or NaN)")
         if not tf.is_affine(to_world):
-            raise self.ctx.error(where_tw, f"{node.desc()} to_world must be affine (last row 0 0 0 1)")
-        shape = model.Shape(kind=kind, name=name, source=self.ctx.where(node.line))
+            raise self.ctx.error(where_tw, f"{desc} to_world must be affine (last row 0 0 0 1)")
+        shape = model.Shape(kind=kind, name=name, source=self.ctx.where(copy.line if copy else node.line))
         shape.flip_normals = p.bool("flip_normals", False)
-        shape.caster, shape.caster_multi = role_flags(p.bool("caustic_caster_single"), p.bool("caustic_caster_multi"))
-        shape.bouncer = p.bool("caustic_bouncer")
-        shape.receiver = p.bool("caustic_receiver")
-
-        if kind in ("rectangle", "disk"):
-            if abs(np.linalg.det(to_world[:3, :3])) == 0.0:
-                raise self.ctx.error(where_tw, f"{node.desc()} to_world is singular (a flat shape needs an invertible transform for its normal)")
-            shape.to_world = to_world
-        elif kind == "sphere":
-            center = p.vec3("center", (0.0, 0.0, 0.0))
-            radius = p.float("radius", 1.0)
-            try:
-                shape.to_world, shape.center, shape.radius = tf.sphere_placement(to_world, center, radius)
-            except ValueError as e:
-                line = p.line_of("radius") if "radius" in str(e) else where_tw
-                raise self.ctx.error(line, f"{node.desc()}{' property radius' if 'radius' in str(e) else ''}: {e}") from None
-        elif kind == "cylinder":
-            p0 = p.vec3("p0", (0.0, 0.0, 0.0))
-            p1 = p.vec3("p1", (0.0, 0.0, 1.0))
-            radius = p.float("radius", 1.0)
-            try:
-                shape.to_world, shape.p0, shape.p1, shape.radius = tf.cylinder_placement(to_world, p0, p1, radius)
-            except ValueError as e:
-                line = p.line_of("radius") if "radius" in str(e) else (p.line_of("p1") if "p0" in str(e) else where_tw)
-                raise self.ctx.error(line, f"{node.desc()}{' property radius' if 'radius' in str(e) else ''}: {e}") from None
-        elif kind in ("obj", "ply", "cube"):
-            self._mesh(shape, p, node, to_world)
-        else:
-            raise self.ctx.error(node.line, f"<shape type='{kind}'> is not supported (rectangle, disk, sphere, cylinder, cube, obj, ply)")
+        roles = {n: p.bool(n) for n in ROLE_PROPS}
+        roles.update(copy.roles if copy else {})
+        shape.caster, shape.caster_multi = role_flags(roles["caustic_caster_single"], roles["caustic_caster_multi"])
+        shape.bouncer, shape.receiver = roles["caustic_bouncer"], roles["caustic_receiver"]
+        self._geometry(shape, p, node, to_world, (where_tw, desc))
 
         bsdf = p.one_child("bsdf")
         emitter = p.one_child("emitter")
-        shape.material = self._material_index(bsdf[0], name) if bsdf else self._default_material(emitting=emitter is not None)
+        material_name = copy.material_name if copy else name
+        shape.material = self._material_index(bsdf[0], material_name) if bsdf else self._default_material(emitting=emitter is not None)
         self.scene.shapes.append(shape)
         if emitter is not None:
             enode = emitter[0]
@@ -283,20 +270,52 @@ class SceneBuilder:
             shape.emitter = self.emitter(enode, shape_index=index)
         p.finish()
 
-    def _mesh(self, shape: model.Shape, p: Props, node: Node, to_world: np.ndarray) -> None:
+    def _geometry(self, shape: model.Shape, p: Props, node: Node, to_world: np.ndarray, at: tuple[int, str]) -> None:
+        """The shape's own parameters placed by `to_world`; `at` is the line and description that
+        errors about the placement name (an instance's, for the copy of a shapegroup member)."""
+        where_tw, desc = at
+        kind = shape.kind
+        if kind in ("rectangle", "disk"):
+            if abs(np.linalg.det(to_world[:3, :3])) == 0.0:
+                raise self.ctx.error(where_tw, f"{desc} to_world is singular (a flat shape needs an invertible transform for its normal)")
+            shape.to_world = to_world
+        elif kind == "sphere":
+            center = p.vec3("center", (0.0, 0.0, 0.0))
+            radius = p.float("radius", 1.0)
+            try:
+                shape.to_world, shape.center, shape.radius = tf.sphere_placement(to_world, center, radius)
+            except ValueError as e:
+                line = p.line_of("radius") if "radius" in str(e) else where_tw
+                raise self.ctx.error(line, f"{desc}{' property radius' if 'radius' in str(e) else ''}: {e}") from None
+        elif kind == "cylinder":
+            p0 = p.vec3("p0", (0.0, 0.0, 0.0))
+            p1 = p.vec3("p1", (0.0, 0.0, 1.0))
+            radius = p.float("radius", 1.0)
+            try:
+                shape.to_world, shape.p0, shape.p1, shape.radius = tf.cylinder_placement(to_world, p0, p1, radius)
+            except ValueError as e:
+                line = p.line_of("radius") if "radius" in str(e) else (p.line_of("p1") if "p0" in str(e) else where_tw)
+                raise self.ctx.error(line, f"{desc}{' property radius' if 'radius' in str(e) else ''}: {e}") from None
+        elif kind in ("obj", "ply", "cube"):
+            self._mesh(shape, p, node, to_world, at)
+        else:
+            raise self.ctx.error(node.line, f"<shape type='{kind}'> is not supported (rectangle, disk, sphere, cylinder, cube, obj, ply, shapegroup, instance)")
+
+    def _mesh(self, shape: model.Shape, p: Props, node: Node, to_world: np.ndarray, at: tuple[int, str]) -> None:
         """A mesh file, or Mitsuba's cube, which is a mesh built in memory: both become a
         shape of kind mesh, so every kernel path that takes a mesh takes them."""
+        where_tw, desc = at
         if node.attrs.get("type") == "cube":
-            line = p.line_of("to_world")
+            line = where_tw
             try:
-                mesh = cube_mesh(to_world, label=node.desc())
+                mesh = cube_mesh(to_world, label=desc)
             except InputError as e:
                 raise self.ctx.error(line, str(e)) from None
-            label, filename = node.desc(), None
+            label, filename = desc, None
         else:
             fname = p.string("filename")
             if fname is None:
-                raise self.ctx.error(node.line, f"{node.desc()} needs a filename")
+                raise self.ctx.error(node.line, f"{desc} needs a filename")
             line = p.line_of("filename")
             path = self.ctx.resolve(fname, "mesh file", line)
             shape.face_normals = p.bool("face_normals", False)
