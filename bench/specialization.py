@@ -39,7 +39,7 @@ HERE = Path(__file__).resolve()
 # Every content switch kernels/ knows (features.derive_features sets a subset per scene).
 EVERYTHING = (
     "HAS_TRIANGLES HAS_RECTANGLE HAS_DISK HAS_SPHERE HAS_CYLINDER HAS_DIFFUSE HAS_CONDUCTOR HAS_ROUGHCONDUCTOR "
-    "HAS_DIELECTRIC HAS_ROUGHDIELECTRIC HAS_TEXTURES HAS_NORMALMAP HAS_AREA_LIGHT HAS_POINT_LIGHT "
+    "HAS_DIELECTRIC HAS_ROUGHDIELECTRIC HAS_PLASTIC HAS_TEXTURES HAS_NORMALMAP HAS_AREA_LIGHT HAS_POINT_LIGHT "
     "HAS_DIRECTIONAL_LIGHT HAS_ENV_LIGHT"
 ).split()
 # Acceptance (issue "leave out what a scene does not need"): a cached build under half a second;

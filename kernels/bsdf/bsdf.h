@@ -4,7 +4,7 @@
 // path came from (camera side), wo the other one (Mitsuba's si.wi / wo).
 //
 // Feature switches from the host (HAS_DIFFUSE, HAS_CONDUCTOR, HAS_ROUGHCONDUCTOR, HAS_DIELECTRIC,
-// HAS_ROUGHDIELECTRIC) decide which kinds are compiled in; any subset builds, and a kind left out
+// HAS_ROUGHDIELECTRIC, HAS_PLASTIC) decide which kinds are compiled in; any subset builds, and a kind left out
 // dispatches to "no sample" / zero.
 #pragma once
 
@@ -15,8 +15,11 @@
 #include "bsdf/diffuse.h"
 #include "bsdf/conductor.h"
 #include "bsdf/dielectric.h"
+#include "bsdf/plastic.h"
 
-// Smooth conductors and dielectrics: only bsdf_sample sees them; eval and pdf are 0.
+// Smooth conductors and dielectrics: only bsdf_sample sees them; eval and pdf are 0. Plastic's
+// delta lobe sits beside a diffuse one, so plastic is not delta: eval and pdf give the diffuse
+// lobe, and a sample of the delta lobe says so in its flags.
 inline bool bsdf_is_delta(const Material* m) {
 #ifdef HAS_CONDUCTOR
     if (m->kind == MAT_CONDUCTOR) return true;
@@ -62,6 +65,11 @@ inline BSDFSample bsdf_sample(const Material* m, vec3 base_color, vec3 wi, float
     case MAT_ROUGHDIELECTRIC:
         return roughdielectric_sample(m, wi, u_lobe, u);
 #endif
+#ifdef HAS_PLASTIC
+    case MAT_PLASTIC:
+        bs = plastic_sample(m, base_color, wi_up, u_lobe, u);
+        break;
+#endif
     default:
         break;
     }
@@ -88,6 +96,10 @@ inline vec3 bsdf_eval(const Material* m, vec3 base_color, vec3 wi, vec3 wo) {
     case MAT_ROUGHDIELECTRIC:
         return roughdielectric_eval(m, wi, wo);
 #endif
+#ifdef HAS_PLASTIC
+    case MAT_PLASTIC:
+        return plastic_eval(m, base_color, wi, wo);
+#endif
     default:
         return v3s(0.0f);
     }
@@ -111,6 +123,10 @@ inline float bsdf_pdf(const Material* m, vec3 wi, vec3 wo) {
 #ifdef HAS_ROUGHDIELECTRIC
     case MAT_ROUGHDIELECTRIC:
         return roughdielectric_pdf(m, wi, wo);
+#endif
+#ifdef HAS_PLASTIC
+    case MAT_PLASTIC:
+        return plastic_pdf(m, wi, wo);
 #endif
     default:
         return 0.0f;

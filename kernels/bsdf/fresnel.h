@@ -1,7 +1,7 @@
 // Fresnel reflectance of smooth interfaces, unpolarized, with Mitsuba 3's conventions.
 //
 // Each half is compiled only for the material kinds that need it, so that a scene without
-// metals carries no conductor code and one without glass no dielectric code.
+// metals carries no conductor code and one without glass or plastic no dielectric code.
 #pragma once
 
 #include "common/math.h"
@@ -30,7 +30,7 @@ inline vec3 fresnel_conductor(float cos_i, vec3 eta, vec3 k) {
 }
 #endif
 
-#if defined(HAS_DIELECTRIC) || defined(HAS_ROUGHDIELECTRIC)
+#if defined(HAS_DIELECTRIC) || defined(HAS_ROUGHDIELECTRIC) || defined(HAS_PLASTIC)
 // Reflectance of a dielectric interface with relative IOR eta = int / ext (Mitsuba's fresnel()).
 // cos_i is signed: negative means the incident direction lies inside (below the normal), and the
 // interface is then seen with 1 / eta. Outputs: cos_t the signed cosine of the refracted

@@ -57,16 +57,19 @@ typedef struct {
 #define MAT_ROUGHCONDUCTOR 2
 #define MAT_DIELECTRIC 3
 #define MAT_ROUGHDIELECTRIC 4
+#define MAT_PLASTIC 5
 
 // ---- material flags ----
 #define MAT_TWOSIDED 1
 #define MAT_GGX 2              // microfacet distribution: GGX if set, else Beckmann
 #define MAT_SAMPLE_VISIBLE 4   // sample visible normals
+#define MAT_NONLINEAR 8        // plastic: Mitsuba's `nonlinear` (the colour shift of inter-reflection)
 
 typedef struct {
-    float4 color;      // diffuse: reflectance when texture < 0; conductor, dielectric: specular reflectance
-    float4 color2;     // dielectric: specular transmittance
-    float4 eta;        // conductor: real IOR (rgb); dielectric: x = int_ior / ext_ior
+    float4 color;      // diffuse, plastic: reflectance when texture < 0; conductor, dielectric: specular reflectance
+    float4 color2;     // dielectric: specular transmittance; plastic: specular reflectance
+    float4 eta;        // conductor: real IOR (rgb); dielectric: x = int_ior / ext_ior; plastic: x the
+                       //   same, y fdr_int, z the specular sampling weight (bsdf/plastic.h)
     float4 k;          // conductor: imaginary IOR (rgb)
     int kind;
     int flags;

@@ -29,7 +29,7 @@ mi.set_variant("scalar_rgb")
 pytestmark = pytest.mark.filterwarnings("ignore::pyopencl.RepeatedKernelRetrieval")
 
 KERNELS = kernelsrc.kernels_dir()
-ALL_FEATURES = ("HAS_DIFFUSE", "HAS_CONDUCTOR", "HAS_ROUGHCONDUCTOR", "HAS_DIELECTRIC", "HAS_ROUGHDIELECTRIC")
+ALL_FEATURES = ("HAS_DIFFUSE", "HAS_CONDUCTOR", "HAS_ROUGHCONDUCTOR", "HAS_DIELECTRIC", "HAS_ROUGHDIELECTRIC", "HAS_PLASTIC")
 
 
 # MAT_* and BSDF_* are the host's constants, which tests/kernels/test_structs.py probes against
@@ -791,11 +791,12 @@ FEATURE_SYMBOLS = {
     "roughconductor_sample": {"HAS_ROUGHCONDUCTOR"},
     "dielectric_sample": {"HAS_DIELECTRIC"},
     "roughdielectric_sample": {"HAS_ROUGHDIELECTRIC"},
+    "plastic_sample": {"HAS_PLASTIC"},
     "fresnel_conductor": {"HAS_CONDUCTOR", "HAS_ROUGHCONDUCTOR"},
-    "fresnel_dielectric": {"HAS_DIELECTRIC", "HAS_ROUGHDIELECTRIC"},
+    "fresnel_dielectric": {"HAS_DIELECTRIC", "HAS_ROUGHDIELECTRIC", "HAS_PLASTIC"},
     "mf_D": {"HAS_ROUGHCONDUCTOR", "HAS_ROUGHDIELECTRIC"},
     "mf_erfinv": {"HAS_ROUGHCONDUCTOR", "HAS_ROUGHDIELECTRIC"},
-    "warp_disk_concentric": {"HAS_DIFFUSE", "HAS_ROUGHCONDUCTOR", "HAS_ROUGHDIELECTRIC"},
+    "warp_disk_concentric": {"HAS_DIFFUSE", "HAS_ROUGHCONDUCTOR", "HAS_ROUGHDIELECTRIC", "HAS_PLASTIC"},
 }
 
 SUBSETS = [frozenset(c) for r in range(len(ALL_FEATURES) + 1) for c in itertools.combinations(ALL_FEATURES, r)]

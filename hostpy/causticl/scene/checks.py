@@ -217,14 +217,14 @@ def check_colors(scene: model.Scene, where: str) -> None:
     which overflows float32 path weights after enough bounces), emission within MAX_EMISSION."""
     for i, m in enumerate(scene.materials):
         label = f"material {m.name or i}"
-        if m.kind == "diffuse":
+        if m.has_base_color:
             t = m.reflectance
             if t.kind == "constant":
                 _check_albedo(where, f"{label} reflectance", t.value)
             elif t.kind in ("checker", "tiles"):
                 _check_albedo(where, f"{label} reflectance color0", t.color0)
                 _check_albedo(where, f"{label} reflectance color1", t.color1)
-        else:
+        if m.kind != "diffuse":
             _check_albedo(where, f"{label} specular_reflectance", m.specular_reflectance)
             if m.is_dielectric:
                 _check_albedo(where, f"{label} specular_transmittance", m.specular_transmittance)
@@ -261,7 +261,7 @@ def check_magnitudes(scene: model.Scene, where: str) -> None:
 # that a scene built or edited in Python is refused with the same one-line InputError as a file.
 
 SHAPE_KINDS = ("rectangle", "disk", "sphere", "cylinder", "mesh")
-MATERIAL_KINDS = ("diffuse", "conductor", "roughconductor", "dielectric", "roughdielectric")
+MATERIAL_KINDS = ("diffuse", "conductor", "roughconductor", "dielectric", "roughdielectric", "plastic")
 EMITTER_KINDS = ("area", "point", "spot", "directional", "constant")
 TEXTURE_KINDS = ("constant", "bitmap", "checker", "tiles")
 TEXTURE_FILTERS = ("bilinear", "nearest")
@@ -431,6 +431,7 @@ def check_material_fields(m, where: str, label: str) -> None:
     _choice(where, f"{label} distribution", m.distribution, DISTRIBUTIONS)
     _flag(where, f"{label} sample_visible", m.sample_visible, optional=False)
     _flag(where, f"{label} twosided", m.twosided, optional=False)
+    _flag(where, f"{label} nonlinear", m.nonlinear, optional=False)
     if m.normalmap is not None:
         _check_normalmap(where, f"{label} normalmap", m.normalmap)
 
@@ -461,6 +462,7 @@ def check_shape_fields(scene: model.Scene, i: int, s, where: str) -> None:
         _flag(where, f"{label} {name}", getattr(s, name), optional=False)
     for name in ("caster", "caster_multi", "bouncer", "receiver"):
         _flag(where, f"{label} {name}", getattr(s, name))
+    _check_plastic_roles(scene, s, where, label)
     m = _array(where, f"{label} to_world", s.to_world, (4, 4))
     if s.kind in ("rectangle", "disk") and abs(np.linalg.det(m[:3, :3])) == 0.0:
         raise InputError(f"{where}: {label} to_world is singular (a flat shape needs an invertible transform for its normal)")
@@ -474,6 +476,17 @@ def check_shape_fields(scene: model.Scene, i: int, s, where: str) -> None:
             raise InputError(f"{where}: {label}: p0 and p1 coincide (a cylinder needs an axis)")
     elif s.kind == "mesh":
         _check_mesh(where, label, s)
+
+
+def _check_plastic_roles(scene: model.Scene, s, where: str, label: str) -> None:
+    """A manifold walk solves through smooth reflection or refraction of all the light; plastic
+    reflects part of it and scatters the rest, so no chain can run through it."""
+    if scene.materials[s.material].kind != "plastic":
+        return
+    for name, tag in (("caster_multi", "caustic_caster_multi"), ("caster", "caustic_caster_single"), ("bouncer", "caustic_bouncer")):
+        if getattr(s, name):
+            raise InputError(one_line(f"{where}: {label} is tagged {tag}, but its material is plastic, which SMS cannot walk through "
+                                      "(it is a receiver: drop the tag or give the shape a conductor or dielectric)"))
 
 
 def check_emitter_fields(scene: model.Scene, i: int, e, where: str) -> None:

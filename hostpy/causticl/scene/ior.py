@@ -77,6 +77,7 @@ CONDUCTOR_IOR: dict[str, tuple[tuple[float, float, float], tuple[float, float, f
 # Mitsuba's defaults: dielectrics are BK7 glass in air; a conductor without a material is 'none'.
 DEFAULT_INT_IOR = "bk7"
 DEFAULT_EXT_IOR = "air"
+DEFAULT_PLASTIC_INT_IOR = "polypropylene"  # Mitsuba 3's plastic and roughplastic
 DEFAULT_CONDUCTOR = "none"
 
 

@@ -65,7 +65,13 @@ class NormalMap:
 
 @dataclass
 class Material:
-    """kind: diffuse | conductor | roughconductor | dielectric | roughdielectric."""
+    """kind: diffuse | conductor | roughconductor | dielectric | roughdielectric | plastic.
+
+    plastic (Mitsuba 3's smooth plastic): `reflectance` is its diffuse_reflectance,
+    `specular_reflectance` the coating's tint, `int_ior` / `ext_ior` the coating's IORs (the
+    loaders give Mitsuba's default, polypropylene, in place of the dielectrics' bk7) and
+    `nonlinear` Mitsuba's flag of that name.
+    """
 
     kind: str = "diffuse"
     name: str = ""
@@ -81,7 +87,13 @@ class Material:
     distribution: str = "beckmann"  # or 'ggx'
     sample_visible: bool = True
     twosided: bool = False
+    nonlinear: bool = False  # plastic: the colour shift of the light inter-reflected under the coating
     normalmap: NormalMap | None = None
+
+    @property
+    def has_base_color(self) -> bool:
+        """Whether `reflectance` (a colour or a texture) is part of the BSDF."""
+        return self.kind in ("diffuse", "plastic")
 
     @property
     def is_dielectric(self) -> bool:
@@ -97,7 +109,8 @@ class Material:
 
     @property
     def is_specular(self) -> bool:
-        """Smooth or near-smooth reflector/refractor: what specular manifold sampling walks on."""
+        """Smooth or near-smooth reflector/refractor: what specular manifold sampling walks on.
+        Plastic is not: its delta lobe is a partial reflection beside a diffuse one."""
         return self.is_dielectric or self.is_conductor
 
     @property

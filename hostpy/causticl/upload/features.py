@@ -34,6 +34,7 @@ _MATERIAL_SWITCH = {
     "roughconductor": "HAS_ROUGHCONDUCTOR",
     "dielectric": "HAS_DIELECTRIC",
     "roughdielectric": "HAS_ROUGHDIELECTRIC",
+    "plastic": "HAS_PLASTIC",
 }
 _LIGHT_SWITCH = {
     "area": "HAS_AREA_LIGHT",
@@ -79,7 +80,7 @@ def derive_features(
     for i in sorted(used_materials):
         m = scene.materials[i]
         d[_MATERIAL_SWITCH[m.kind]] = 1
-        if m.reflectance.kind != "constant" and m.kind == "diffuse":
+        if m.reflectance.kind != "constant" and m.has_base_color:
             d["HAS_TEXTURES"] = 1
         if m.normalmap is not None:
             d["HAS_NORMALMAP"] = 1

@@ -14,17 +14,12 @@ import numpy as np
 import pyopencl as cl
 
 from causticl.errors import DeviceError, InputError
-from causticl.imageio import read_image
 from causticl.opencl import structs
 from causticl.opencl.constants import (
     FILTER_BOX,
     FILTER_GAUSSIAN,
     LIGHT_CAUSTIC,
     LIGHT_KIND,
-    MAT_GGX,
-    MAT_KIND,
-    MAT_SAMPLE_VISIBLE,
-    MAT_TWOSIDED,
     SHAPE_BOUNCER,
     SHAPE_CASTER,
     SHAPE_FLIP_NORMALS,
@@ -32,13 +27,13 @@ from causticl.opencl.constants import (
     SHAPE_HAS_UV,
     SHAPE_KIND,
     SHAPE_RECEIVER,
-    TEX_KIND,
 )
 from causticl.scene.infer import scene_diagonal, shape_area
 from causticl.scene.model import Scene, Shape
 from causticl.scene.roles import shape_is_caster, shape_is_receiver
 from causticl.upload import bvh
 from causticl.upload.features import FeatureSet
+from causticl.upload.materials import material_array, texture_arrays
 from causticl.upload.normalmaps import scene_normalmaps
 
 # (C parameter type, argument name, field of SceneData it fills, the feature switch it needs: None
@@ -166,83 +161,6 @@ class HostScene:
     scene_radius: float
     bbox: tuple[np.ndarray, np.ndarray]
     warnings: list[str] = field(default_factory=list)
-
-
-def srgb_decode(x: np.ndarray) -> np.ndarray:
-    """sRGB-encoded values in [0, 1] -> linear (the inverse of imageio.srgb_encode)."""
-    x = np.clip(x, 0.0, 1.0)
-    return np.where(x <= 0.04045, x / 12.92, ((x + 0.055) / 1.055) ** 2.4)
-
-
-def bitmap_texels(t) -> np.ndarray:
-    """(H, W, 3) linear float32 texels of a bitmap texture: its `data`, else its file (sRGB
-    decoded unless raw), read here, once per upload."""
-    if t.data is not None:
-        return np.asarray(t.data, dtype=np.float32)
-    if not t.filename:
-        raise InputError("a bitmap texture has neither data nor a file name")
-    rgb = read_image(t.filename).astype(np.float64)
-    if not t.raw:
-        rgb = srgb_decode(rgb)
-    if not np.all((rgb >= 0.0) & (rgb <= 1.0)):  # NaN included
-        raise InputError(f"texture {t.filename}: a reflectance texture's values must lie within 0..1 (found {np.nanmin(rgb):g}..{np.nanmax(rgb):g} or non-finite values)")
-    return rgb.astype(np.float32)
-
-
-def _texture_arrays(scene: Scene) -> tuple[np.ndarray, np.ndarray, dict[int, int]]:
-    infos, texels, index = [], [], {}
-    offset = 0
-    for mi, mat in enumerate(scene.materials):
-        t = mat.reflectance
-        if mat.kind != "diffuse" or t.kind == "constant":
-            continue
-        rec = structs.zeros("TextureInfo", 1)[0]
-        rec["kind"] = TEX_KIND[t.kind]
-        rec["color0"], rec["color1"] = _f4(t.color0), _f4(t.color1)
-        uvm = np.asarray(t.uv_transform, dtype=np.float64)
-        rec["uv_row0"], rec["uv_row1"] = _f4(uvm[0]), _f4(uvm[1])
-        rec["tiles"], rec["grout"] = t.tiles, t.grout
-        rec["nearest"] = 1 if t.filter == "nearest" else 0
-        if t.kind == "bitmap":
-            data = bitmap_texels(t)
-            h, w = data.shape[:2]
-            px = np.zeros((h * w, 4), np.float32)
-            px[:, :3] = data.reshape(h * w, -1)[:, :3]
-            rec["width"], rec["height"], rec["offset"] = w, h, offset
-            texels.append(px)
-            offset += h * w
-        index[mi] = len(infos)
-        infos.append(rec)
-    tex = np.concatenate(texels) if texels else np.zeros((1, 4), np.float32)
-    return np.array(infos, dtype=structs.DTYPES["TextureInfo"]), tex, index
-
-
-def _material_array(scene: Scene, tex_index: dict[int, int], nm_index: dict[int, int]) -> np.ndarray:
-    out = structs.zeros("Material", len(scene.materials))
-    for i, m in enumerate(scene.materials):
-        r = out[i]
-        r["kind"] = MAT_KIND[m.kind]
-        flags = 0
-        if m.twosided:
-            flags |= MAT_TWOSIDED
-        if m.distribution == "ggx":
-            flags |= MAT_GGX
-        if m.sample_visible:
-            flags |= MAT_SAMPLE_VISIBLE
-        r["flags"] = flags
-        r["texture"] = tex_index.get(i, -1)
-        r["normalmap"] = nm_index.get(i, -1)
-        if m.kind == "diffuse":
-            r["color"] = _f4(m.reflectance.value if m.reflectance.kind == "constant" else [0.5, 0.5, 0.5])
-        else:
-            r["color"] = _f4(m.specular_reflectance)
-            r["color2"] = _f4(m.specular_transmittance)
-        if m.is_conductor:
-            r["eta"], r["k"] = _f4(m.eta), _f4(m.k)
-        if m.is_dielectric:
-            r["eta"] = _f4([m.int_ior / m.ext_ior] * 3)
-        r["alpha_u"], r["alpha_v"] = m.alpha_u, m.alpha_v
-    return out
 
 
 def _camera_array(scene: Scene) -> np.ndarray:
@@ -508,13 +426,14 @@ def host_scene(scene: Scene, features: FeatureSet, frame: int = 0, normalmap_cac
     triangles = np.concatenate(geo.tri_pos) if geo.tri_pos else np.zeros((0, 3, 3))
     if features.has("HAS_TRIANGLES"):
         arrays.update(_triangle_arrays(geo))
-    tex_index: dict[int, int] = {}
+    textures = None
     if features.has("HAS_TEXTURES"):
-        arrays["tex_infos"], arrays["tex_texels"], tex_index = _texture_arrays(scene)
+        textures = texture_arrays(scene)
+        arrays["tex_infos"], arrays["tex_texels"] = textures.infos, textures.texels
     nm_index: dict[int, int] = {}
     if features.has("HAS_NORMALMAP"):
         arrays["nm_infos"], arrays["nm_texels"], arrays["nm_moments"], nm_index = scene_normalmaps(scene, frame=frame, cache=normalmap_cache)
-    arrays["materials"] = _material_array(scene, tex_index, nm_index)
+    arrays["materials"] = material_array(scene, textures, nm_index)
     arrays["lights"], env = _light_array(scene)
     arrays["camera"] = _camera_array(scene)
     consts = _consts_array(scene, (lo, hi), radius, len(triangles), n_analytic, env)

@@ -463,20 +463,29 @@ class SceneBuilder:
             mat.specular_reflectance = p.color("specular_reflectance", 1.0)
         elif kind in ("dielectric", "roughdielectric"):
             mat = model.Material(kind=kind)
-            for attr, default in (("int_ior", ior_tables.DEFAULT_INT_IOR), ("ext_ior", ior_tables.DEFAULT_EXT_IOR)):
-                raw, line = p.raw_number_or_string(attr)
-                try:
-                    setattr(mat, attr, ior_tables.dielectric_ior(default if raw is None else raw))
-                except ValueError as e:
-                    raise self.ctx.error(line, f"{p.where(attr)}: {e}") from None
+            self._iors(p, mat, ior_tables.DEFAULT_INT_IOR)
             mat.specular_reflectance = p.color("specular_reflectance", 1.0)
             mat.specular_transmittance = p.color("specular_transmittance", 1.0)
+        elif kind == "plastic":
+            mat = model.Material(kind=kind)
+            self._iors(p, mat, ior_tables.DEFAULT_PLASTIC_INT_IOR)
+            mat.reflectance = self._texture_prop(p, "diffuse_reflectance", 0.5)
+            mat.specular_reflectance = p.color("specular_reflectance", 1.0)
+            mat.nonlinear = p.bool("nonlinear", False)
         else:
-            raise self.ctx.error(node.line, f"<bsdf type='{kind}'> is not supported (diffuse, conductor, roughconductor, dielectric, roughdielectric, twosided, normalmap)")
+            raise self.ctx.error(node.line, f"<bsdf type='{kind}'> is not supported (diffuse, conductor, roughconductor, dielectric, roughdielectric, plastic, twosided, normalmap)")
         if kind in ("roughconductor", "roughdielectric"):
             self._roughness(p, node, mat)
         p.finish()
         return mat
+
+    def _iors(self, p: Props, mat: model.Material, default_int: str) -> None:
+        for attr, default in (("int_ior", default_int), ("ext_ior", ior_tables.DEFAULT_EXT_IOR)):
+            raw, line = p.raw_number_or_string(attr)
+            try:
+                setattr(mat, attr, ior_tables.dielectric_ior(default if raw is None else raw))
+            except ValueError as e:
+                raise self.ctx.error(line, f"{p.where(attr)}: {e}") from None
 
     def _roughness(self, p: Props, node: Node, mat: model.Material) -> None:
         if p.has("alpha") and (p.has("alpha_u") or p.has("alpha_v")):

@@ -25,7 +25,7 @@ from causticl.scene.meshes import load_mesh
 
 FORMAT_VERSION = 1
 SHAPE_KINDS = ("rectangle", "disk", "sphere", "cylinder", "mesh")
-MATERIAL_KINDS = ("diffuse", "conductor", "roughconductor", "dielectric", "roughdielectric")
+MATERIAL_KINDS = ("diffuse", "conductor", "roughconductor", "dielectric", "roughdielectric", "plastic")
 TEXTURE_KINDS = ("constant", "bitmap", "checker", "tiles")
 EMITTER_KINDS = ("point", "spot", "directional", "constant")
 ANIMATION_KINDS = ("rotate", "translate", "blur")
@@ -170,14 +170,20 @@ class _TomlLoader:
                     raise t.err("material", str(e)) from None
             mat.specular_reflectance = t.color("specular_reflectance", 1.0)
         else:
-            for key, default in (("int_ior", ior_tables.DEFAULT_INT_IOR), ("ext_ior", ior_tables.DEFAULT_EXT_IOR)):
+            plastic = kind == "plastic"
+            int_default = ior_tables.DEFAULT_PLASTIC_INT_IOR if plastic else ior_tables.DEFAULT_INT_IOR
+            for key, default in (("int_ior", int_default), ("ext_ior", ior_tables.DEFAULT_EXT_IOR)):
                 v = t.raw(key, default)
                 try:
                     setattr(mat, key, ior_tables.dielectric_ior(v))
                 except (ValueError, TypeError) as e:
                     raise t.err(key, str(e)) from None
             mat.specular_reflectance = t.color("specular_reflectance", 1.0)
-            mat.specular_transmittance = t.color("specular_transmittance", 1.0)
+            if plastic:
+                mat.reflectance = self._texture(t, "diffuse_reflectance", 0.5)
+                mat.nonlinear = t.boolean("nonlinear", False)
+            else:
+                mat.specular_transmittance = t.color("specular_transmittance", 1.0)
         if kind.startswith("rough"):
             if t.has("alpha") and (t.has("alpha_u") or t.has("alpha_v")):
                 raise t.err("alpha", "give either alpha or alpha_u/alpha_v")
