@@ -193,6 +193,10 @@ SIMD_SAFE_INLINE PathResult trace_path(const SceneData* sc, vec3 o, vec3 d, Rng*
         if (transmit ? (side_in * side_out >= 0.0f) : (side_in * side_out <= 0.0f)) break;
 #ifdef SMS
         if (is_caster && !sms_event(m, transmit)) sms_chain = false;
+        // SMS weighs its chains by bsdf_eval at the receiver, which has no delta lobe: a path
+        // that leaves the receiver by one (plastic's coating) is not in SMS's estimate, so the
+        // path tracer keeps what it finds.
+        if (sms_depth == depth && (bs.flags & BSDF_DELTA)) sms_chain = false;
 #endif
         beta *= bs.weight;
         eta *= bs.eta;
