@@ -28,8 +28,9 @@ REPO = Path(__file__).resolve().parents[2]
 # Oclgrind's diagnostics, and its fatal errors (a kernel it cannot load).
 REPORT = re.compile(r"invalid|uninitiali[sz]ed|error|oclgrind|out of bounds|data race", re.I)
 SIZE = (8, 6)
-# Seconds one simulated render may take before the test gives up on it.
-TIMEOUT_S = 480
+# Seconds one simulated render may take before the test gives up on it: reuse's takes about 390 s
+# on 2 idle cores, and more than 480 on a loaded machine.
+TIMEOUT_S = 1200
 
 
 def oclgrind_render(method: str, out: Path, uninitialized: bool) -> subprocess.CompletedProcess:
