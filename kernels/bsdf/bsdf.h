@@ -4,8 +4,8 @@
 // path came from (camera side), wo the other one (Mitsuba's si.wi / wo).
 //
 // Feature switches from the host (HAS_DIFFUSE, HAS_CONDUCTOR, HAS_ROUGHCONDUCTOR, HAS_DIELECTRIC,
-// HAS_ROUGHDIELECTRIC, HAS_PLASTIC) decide which kinds are compiled in; any subset builds, and a kind left out
-// dispatches to "no sample" / zero.
+// HAS_ROUGHDIELECTRIC, HAS_PLASTIC, HAS_THINDIELECTRIC) decide which kinds are compiled in; any subset
+// builds, and a kind left out dispatches to "no sample" / zero.
 #pragma once
 
 #include "bsdf/types.h"
@@ -16,10 +16,12 @@
 #include "bsdf/conductor.h"
 #include "bsdf/dielectric.h"
 #include "bsdf/plastic.h"
+#include "bsdf/thindielectric.h"
 
-// Smooth conductors and dielectrics: only bsdf_sample sees them; eval and pdf are 0. Plastic's
-// delta lobe sits beside a diffuse one, so plastic is not delta: eval and pdf give the diffuse
-// lobe, and a sample of the delta lobe says so in its flags.
+// Smooth conductors, dielectrics and thin dielectrics: only bsdf_sample sees them; eval and pdf
+// are 0, and no light is sampled at them. Plastic's delta lobe sits beside a diffuse one, so
+// plastic is not delta: eval and pdf give the diffuse lobe, and a sample of the delta lobe says
+// so in its flags.
 inline bool bsdf_is_delta(const Material* m) {
 #ifdef HAS_CONDUCTOR
     if (m->kind == MAT_CONDUCTOR) return true;
@@ -27,14 +29,19 @@ inline bool bsdf_is_delta(const Material* m) {
 #ifdef HAS_DIELECTRIC
     if (m->kind == MAT_DIELECTRIC) return true;
 #endif
+#ifdef HAS_THINDIELECTRIC
+    if (m->kind == MAT_THINDIELECTRIC) return true;
+#endif
     return false;
 }
 
 // Mitsuba's "twosided" around a reflecting BSDF: seen from below, the surface behaves as seen
 // from above with both directions mirrored through the tangent plane. Without MAT_TWOSIDED a
-// reflecting BSDF is black from below. Dielectrics are two-sided by nature and ignore the flag.
+// reflecting BSDF is black from below. Dielectrics, thin ones too, are two-sided by nature and
+// ignore the flag.
 inline bool bsdf_flip_side(const Material* m, vec3 wi) {
-    return (m->flags & MAT_TWOSIDED) && wi.z < 0.0f && m->kind != MAT_DIELECTRIC && m->kind != MAT_ROUGHDIELECTRIC;
+    return (m->flags & MAT_TWOSIDED) && wi.z < 0.0f && m->kind != MAT_DIELECTRIC && m->kind != MAT_ROUGHDIELECTRIC &&
+           m->kind != MAT_THINDIELECTRIC;
 }
 
 inline BSDFSample bsdf_sample(const Material* m, vec3 base_color, vec3 wi, float u_lobe, float2 u) {
@@ -69,6 +76,10 @@ inline BSDFSample bsdf_sample(const Material* m, vec3 base_color, vec3 wi, float
     case MAT_PLASTIC:
         bs = plastic_sample(m, base_color, wi_up, u_lobe, u);
         break;
+#endif
+#ifdef HAS_THINDIELECTRIC
+    case MAT_THINDIELECTRIC:
+        return thindielectric_sample(m, wi, u_lobe);
 #endif
     default:
         break;

@@ -58,6 +58,7 @@ typedef struct {
 #define MAT_DIELECTRIC 3
 #define MAT_ROUGHDIELECTRIC 4
 #define MAT_PLASTIC 5
+#define MAT_THINDIELECTRIC 6
 
 // ---- material flags ----
 #define MAT_TWOSIDED 1
@@ -66,9 +67,9 @@ typedef struct {
 #define MAT_NONLINEAR 8        // plastic: Mitsuba's `nonlinear` (the colour shift of inter-reflection)
 
 typedef struct {
-    float4 color;      // diffuse, plastic: reflectance when texture < 0; conductor, dielectric: specular reflectance
-    float4 color2;     // dielectric: specular transmittance; plastic: specular reflectance
-    float4 eta;        // conductor: real IOR (rgb); dielectric: x = int_ior / ext_ior; plastic: x the
+    float4 color;      // diffuse, plastic: reflectance when texture < 0; conductor, (thin)dielectric: specular reflectance
+    float4 color2;     // (thin)dielectric: specular transmittance; plastic: specular reflectance
+    float4 eta;        // conductor: real IOR (rgb); (thin)dielectric: x = int_ior / ext_ior; plastic: x the
                        //   same, y fdr_int, z the specular sampling weight (bsdf/plastic.h)
     float4 k;          // conductor: imaginary IOR (rgb)
     int kind;

@@ -29,7 +29,8 @@ mi.set_variant("scalar_rgb")
 pytestmark = pytest.mark.filterwarnings("ignore::pyopencl.RepeatedKernelRetrieval")
 
 KERNELS = kernelsrc.kernels_dir()
-ALL_FEATURES = ("HAS_DIFFUSE", "HAS_CONDUCTOR", "HAS_ROUGHCONDUCTOR", "HAS_DIELECTRIC", "HAS_ROUGHDIELECTRIC", "HAS_PLASTIC")
+ALL_FEATURES = ("HAS_DIFFUSE", "HAS_CONDUCTOR", "HAS_ROUGHCONDUCTOR", "HAS_DIELECTRIC", "HAS_ROUGHDIELECTRIC", "HAS_PLASTIC",
+                "HAS_THINDIELECTRIC")
 
 
 # MAT_* and BSDF_* are the host's constants, which tests/kernels/test_structs.py probes against
@@ -792,8 +793,9 @@ FEATURE_SYMBOLS = {
     "dielectric_sample": {"HAS_DIELECTRIC"},
     "roughdielectric_sample": {"HAS_ROUGHDIELECTRIC"},
     "plastic_sample": {"HAS_PLASTIC"},
+    "thindielectric_sample": {"HAS_THINDIELECTRIC"},
     "fresnel_conductor": {"HAS_CONDUCTOR", "HAS_ROUGHCONDUCTOR"},
-    "fresnel_dielectric": {"HAS_DIELECTRIC", "HAS_ROUGHDIELECTRIC", "HAS_PLASTIC"},
+    "fresnel_dielectric": {"HAS_DIELECTRIC", "HAS_ROUGHDIELECTRIC", "HAS_PLASTIC", "HAS_THINDIELECTRIC"},
     "mf_D": {"HAS_ROUGHCONDUCTOR", "HAS_ROUGHDIELECTRIC"},
     "mf_erfinv": {"HAS_ROUGHCONDUCTOR", "HAS_ROUGHDIELECTRIC"},
     "warp_disk_concentric": {"HAS_DIFFUSE", "HAS_ROUGHCONDUCTOR", "HAS_ROUGHDIELECTRIC", "HAS_PLASTIC"},

@@ -60,8 +60,8 @@ METHOD_SWITCHES = {"pt": {}, "sms": {}, "sms-unbiased": {"SMS_UNBIASED": 1}, "mn
 
 ALL_CONTENT = {
     "HAS_TRIANGLES", "HAS_RECTANGLE", "HAS_DISK", "HAS_SPHERE", "HAS_CYLINDER", "HAS_DIFFUSE", "HAS_CONDUCTOR",
-    "HAS_ROUGHCONDUCTOR", "HAS_DIELECTRIC", "HAS_ROUGHDIELECTRIC", "HAS_PLASTIC", "HAS_TEXTURES", "HAS_NORMALMAP", "HAS_AREA_LIGHT",
-    "HAS_POINT_LIGHT", "HAS_SPOT_LIGHT", "HAS_DIRECTIONAL_LIGHT", "HAS_ENV_LIGHT",
+    "HAS_ROUGHCONDUCTOR", "HAS_DIELECTRIC", "HAS_ROUGHDIELECTRIC", "HAS_PLASTIC", "HAS_THINDIELECTRIC", "HAS_TEXTURES",
+    "HAS_NORMALMAP", "HAS_AREA_LIGHT", "HAS_POINT_LIGHT", "HAS_SPOT_LIGHT", "HAS_DIRECTIONAL_LIGHT", "HAS_ENV_LIGHT",
 }
 
 
@@ -99,9 +99,10 @@ MARKERS = [
     (any_of("HAS_DIELECTRIC"), r"\bdielectric_sample\b"),
     (any_of("HAS_ROUGHDIELECTRIC"), r"\broughdielectric_\w+\s*\("),
     (any_of("HAS_PLASTIC"), r"\bplastic_(sample|eval|pdf)\b"),
-    # no function with "dielectric" in its name (Fresnel, sampling, ...) without glass or a
-    # plastic's coating
-    (any_of("HAS_DIELECTRIC", "HAS_ROUGHDIELECTRIC", "HAS_PLASTIC"), r"\b\w*dielectric\w*\s*\("),
+    (any_of("HAS_THINDIELECTRIC"), r"\bthindielectric_(sample|reflectance)\b"),
+    # no function with "dielectric" in its name (Fresnel, sampling, ...) without glass, a thin
+    # pane or a plastic's coating
+    (any_of("HAS_DIELECTRIC", "HAS_ROUGHDIELECTRIC", "HAS_PLASTIC", "HAS_THINDIELECTRIC"), r"\b\w*dielectric\w*\s*\("),
     (any_of("HAS_ROUGHCONDUCTOR", "HAS_ROUGHDIELECTRIC"), r"\bmf_\w+\s*\(|\bMicrofacet\b"),
     (any_of("HAS_TEXTURES"), r"\btex_eval\b|\bTextureData\b|\btex_infos\b"),
     (any_of("HAS_NORMALMAP"), r"\bnm_\w+"),

@@ -30,6 +30,7 @@ MAT_ROUGHCONDUCTOR = 2
 MAT_DIELECTRIC = 3
 MAT_ROUGHDIELECTRIC = 4
 MAT_PLASTIC = 5
+MAT_THINDIELECTRIC = 6
 MAT_TWOSIDED = 1
 MAT_GGX = 2
 MAT_SAMPLE_VISIBLE = 4
@@ -86,6 +87,7 @@ MAT_KIND = {
     "dielectric": MAT_DIELECTRIC,
     "roughdielectric": MAT_ROUGHDIELECTRIC,
     "plastic": MAT_PLASTIC,
+    "thindielectric": MAT_THINDIELECTRIC,
 }
 LIGHT_KIND = {"area": LIGHT_AREA, "point": LIGHT_POINT, "directional": LIGHT_DIRECTIONAL, "constant": LIGHT_CONSTANT, "spot": LIGHT_SPOT}
 TEX_KIND = {"bitmap": TEX_BITMAP, "checker": TEX_CHECKER, "tiles": TEX_TILES}

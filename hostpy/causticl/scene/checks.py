@@ -226,7 +226,7 @@ def check_colors(scene: model.Scene, where: str) -> None:
                 _check_albedo(where, f"{label} reflectance color1", t.color1)
         if m.kind != "diffuse":
             _check_albedo(where, f"{label} specular_reflectance", m.specular_reflectance)
-            if m.is_dielectric:
+            if m.has_transmittance:
                 _check_albedo(where, f"{label} specular_transmittance", m.specular_transmittance)
     for i, e in enumerate(scene.emitters):
         value = {"point": e.intensity, "spot": e.intensity, "directional": e.irradiance}.get(e.kind, e.radiance)
@@ -261,7 +261,7 @@ def check_magnitudes(scene: model.Scene, where: str) -> None:
 # that a scene built or edited in Python is refused with the same one-line InputError as a file.
 
 SHAPE_KINDS = ("rectangle", "disk", "sphere", "cylinder", "mesh")
-MATERIAL_KINDS = ("diffuse", "conductor", "roughconductor", "dielectric", "roughdielectric", "plastic")
+MATERIAL_KINDS = ("diffuse", "conductor", "roughconductor", "dielectric", "roughdielectric", "plastic", "thindielectric")
 EMITTER_KINDS = ("area", "point", "spot", "directional", "constant")
 TEXTURE_KINDS = ("constant", "bitmap", "checker", "tiles")
 TEXTURE_FILTERS = ("bilinear", "nearest")
@@ -462,7 +462,7 @@ def check_shape_fields(scene: model.Scene, i: int, s, where: str) -> None:
         _flag(where, f"{label} {name}", getattr(s, name), optional=False)
     for name in ("caster", "caster_multi", "bouncer", "receiver"):
         _flag(where, f"{label} {name}", getattr(s, name))
-    _check_plastic_roles(scene, s, where, label)
+    _check_caster_roles(scene, s, where, label)
     m = _array(where, f"{label} to_world", s.to_world, (4, 4))
     if s.kind in ("rectangle", "disk") and abs(np.linalg.det(m[:3, :3])) == 0.0:
         raise InputError(f"{where}: {label} to_world is singular (a flat shape needs an invertible transform for its normal)")
@@ -478,15 +478,24 @@ def check_shape_fields(scene: model.Scene, i: int, s, where: str) -> None:
         _check_mesh(where, label, s)
 
 
-def _check_plastic_roles(scene: model.Scene, s, where: str, label: str) -> None:
-    """A manifold walk solves through smooth reflection or refraction of all the light; plastic
-    reflects part of it and scatters the rest, so no chain can run through it."""
-    if scene.materials[s.material].kind != "plastic":
+# A manifold walk solves through a surface that reflects or refracts all the light smoothly, so
+# that the chain's directions are the surface's to choose. Plastic reflects part of the light and
+# scatters the rest; a thin dielectric reflects part and lets the rest through unbent, so it
+# focuses nothing and SMS treats it as an obstacle (the path tracer carries the light through it).
+_NOT_CASTERS = {
+    "plastic": "which SMS cannot walk through (it is a receiver: drop the tag or give the shape a conductor or dielectric)",
+    "thindielectric": ("which lets light through without bending it, so no manifold walk solves through it (the path tracer "
+                       "carries the light it passes: drop the tag, or model the glass as a closed dielectric shape)"),
+}
+
+
+def _check_caster_roles(scene: model.Scene, s, where: str, label: str) -> None:
+    kind = scene.materials[s.material].kind
+    if kind not in _NOT_CASTERS:
         return
     for name, tag in (("caster_multi", "caustic_caster_multi"), ("caster", "caustic_caster_single"), ("bouncer", "caustic_bouncer")):
         if getattr(s, name):
-            raise InputError(one_line(f"{where}: {label} is tagged {tag}, but its material is plastic, which SMS cannot walk through "
-                                      "(it is a receiver: drop the tag or give the shape a conductor or dielectric)"))
+            raise InputError(one_line(f"{where}: {label} is tagged {tag}, but its material is {kind}, {_NOT_CASTERS[kind]}"))
 
 
 def check_emitter_fields(scene: model.Scene, i: int, e, where: str) -> None:

@@ -154,7 +154,7 @@ def _material_text(mat: model.Material) -> str:
     s = mat.kind
     if mat.is_rough:
         s += f" alpha={mat.alpha_u:g}" + (f"/{mat.alpha_v:g}" if mat.alpha_v != mat.alpha_u else "")
-    if mat.is_dielectric:
+    if mat.has_transmittance:
         s += f" eta={mat.eta_rel:.5g}"
     if mat.twosided:
         s = "twosided " + s

@@ -65,12 +65,17 @@ class NormalMap:
 
 @dataclass
 class Material:
-    """kind: diffuse | conductor | roughconductor | dielectric | roughdielectric | plastic.
+    """kind: diffuse | conductor | roughconductor | dielectric | roughdielectric | plastic |
+    thindielectric.
 
     plastic (Mitsuba 3's smooth plastic): `reflectance` is its diffuse_reflectance,
     `specular_reflectance` the coating's tint, `int_ior` / `ext_ior` the coating's IORs (the
     loaders give Mitsuba's default, polypropylene, in place of the dielectrics' bk7) and
     `nonlinear` Mitsuba's flag of that name.
+
+    thindielectric (Mitsuba 3's): a pane of glass modelled as one sheet, `int_ior` / `ext_ior`
+    its IORs (bk7 in air by default), `specular_reflectance` and `specular_transmittance` the
+    tints of its reflection and of the light it lets straight through.
     """
 
     kind: str = "diffuse"
@@ -100,6 +105,12 @@ class Material:
         return self.kind in ("dielectric", "roughdielectric")
 
     @property
+    def has_transmittance(self) -> bool:
+        """Whether the BSDF lets light through an interface of relative IOR int_ior / ext_ior,
+        tinted by `specular_transmittance`: the dielectrics, the thin one included."""
+        return self.is_dielectric or self.kind == "thindielectric"
+
+    @property
     def is_conductor(self) -> bool:
         return self.kind in ("conductor", "roughconductor")
 
@@ -110,7 +121,9 @@ class Material:
     @property
     def is_specular(self) -> bool:
         """Smooth or near-smooth reflector/refractor: what specular manifold sampling walks on.
-        Plastic is not: its delta lobe is a partial reflection beside a diffuse one."""
+        Plastic is not: its delta lobe is a partial reflection beside a diffuse one. Nor is a
+        thin dielectric: it reflects part of the light and lets the rest through unbent, so it
+        focuses nothing."""
         return self.is_dielectric or self.is_conductor
 
     @property

@@ -35,6 +35,7 @@ _MATERIAL_SWITCH = {
     "dielectric": "HAS_DIELECTRIC",
     "roughdielectric": "HAS_ROUGHDIELECTRIC",
     "plastic": "HAS_PLASTIC",
+    "thindielectric": "HAS_THINDIELECTRIC",
 }
 _LIGHT_SWITCH = {
     "area": "HAS_AREA_LIGHT",

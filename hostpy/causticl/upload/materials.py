@@ -153,7 +153,7 @@ def material_array(scene: Scene, textures: TexturePack | None, nm_index: dict[in
             r["color2"] = _f4(m.specular_transmittance)
         if m.is_conductor:
             r["eta"], r["k"] = _f4(m.eta), _f4(m.k)
-        if m.is_dielectric:
+        if m.has_transmittance:
             r["eta"] = _f4([m.int_ior / m.ext_ior] * 3)
         if m.kind == "plastic":
             r["color2"] = _f4(m.specular_reflectance)

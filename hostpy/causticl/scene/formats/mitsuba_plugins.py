@@ -461,7 +461,7 @@ class SceneBuilder:
                 except ValueError as e:
                     raise self.ctx.error(p.line_of("material"), f"{p.where('material')}: {e}") from None
             mat.specular_reflectance = p.color("specular_reflectance", 1.0)
-        elif kind in ("dielectric", "roughdielectric"):
+        elif kind in ("dielectric", "roughdielectric", "thindielectric"):
             mat = model.Material(kind=kind)
             self._iors(p, mat, ior_tables.DEFAULT_INT_IOR)
             mat.specular_reflectance = p.color("specular_reflectance", 1.0)
@@ -473,7 +473,7 @@ class SceneBuilder:
             mat.specular_reflectance = p.color("specular_reflectance", 1.0)
             mat.nonlinear = p.bool("nonlinear", False)
         else:
-            raise self.ctx.error(node.line, f"<bsdf type='{kind}'> is not supported (diffuse, conductor, roughconductor, dielectric, roughdielectric, plastic, twosided, normalmap)")
+            raise self.ctx.error(node.line, f"<bsdf type='{kind}'> is not supported (diffuse, conductor, roughconductor, dielectric, roughdielectric, plastic, thindielectric, twosided, normalmap)")
         if kind in ("roughconductor", "roughdielectric"):
             self._roughness(p, node, mat)
         p.finish()

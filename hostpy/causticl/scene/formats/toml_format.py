@@ -25,7 +25,7 @@ from causticl.scene.meshes import load_mesh
 
 FORMAT_VERSION = 1
 SHAPE_KINDS = ("rectangle", "disk", "sphere", "cylinder", "mesh")
-MATERIAL_KINDS = ("diffuse", "conductor", "roughconductor", "dielectric", "roughdielectric", "plastic")
+MATERIAL_KINDS = ("diffuse", "conductor", "roughconductor", "dielectric", "roughdielectric", "plastic", "thindielectric")
 TEXTURE_KINDS = ("constant", "bitmap", "checker", "tiles")
 EMITTER_KINDS = ("point", "spot", "directional", "constant")
 ANIMATION_KINDS = ("rotate", "translate", "blur")
