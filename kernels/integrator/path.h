@@ -133,16 +133,18 @@ SIMD_SAFE_INLINE PathResult trace_path(const SceneData* sc, vec3 o, vec3 d, Rng*
         }
 #endif
         if (depth + 1 >= max_depth) break;
+        Material mat = sc->materials[shp->material];
+        const Material* m = &mat;
 #ifdef CAUSTICS_LAYER
-        // Casters and bouncers (the slab's second pane) both carry caustic chains.
+        // Casters and bouncers (the slab's second pane) both carry caustic chains. A delta
+        // surface that is neither (a thin dielectric, an untagged mirror) is no receiver, and
+        // light that passed it came through more than casters: it starts no chain and ends one.
         if (shp->flags & (SHAPE_CASTER | SHAPE_BOUNCER)) {
             if (caustic_state != CAUSTIC_NONE) caustic_state = CAUSTIC_CHAIN;
         } else {
-            caustic_state = CAUSTIC_AFTER_DIFFUSE;
+            caustic_state = bsdf_is_delta(m) ? CAUSTIC_NONE : CAUSTIC_AFTER_DIFFUSE;
         }
 #endif
-        Material mat = sc->materials[shp->material];
-        const Material* m = &mat;
         Frame f = shading_frame(sc, m, &sh);
         vec3 wi = frame_to_local(f, -d);
         vec3 base = material_base_color(sc, m, sh.uv);
