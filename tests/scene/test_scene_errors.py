@@ -252,7 +252,7 @@ def test_absurd_film_sizes(tmp_path):
 
 
 @pytest.mark.parametrize("body,pattern", [
-    ('<shape type="sphere">\n<bsdf type="plastic"/></shape>', r":4: <bsdf type='plastic'> is not supported"),
+    ('<shape type="sphere">\n<bsdf type="blendbsdf"/></shape>', r":4: <bsdf type='blendbsdf'> is not supported"),
     ('<shape type="sphere"><bsdf type="roughconductor">\n<float name="alpah" value="0.1"/></bsdf></shape>',
      r":4: <bsdf type='roughconductor'>: property 'alpah' is not supported by causticl"),
     ('\n<shape type="bsplinecurve"/>', r":4: <shape type='bsplinecurve'> is not supported"),
