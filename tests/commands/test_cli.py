@@ -67,7 +67,8 @@ def test_reference_adds_error_and_progress(tmp_path):
     assert [p["spp"] for p in prog] == sorted(p["spp"] for p in prog)
 
 
-@pytest.mark.parametrize("method", ["pt", "sms", "reuse"])
+# reuse's bitwise repeatability is also checked by tests/portability (every method, every platform).
+@pytest.mark.parametrize("method", ["pt", "sms", pytest.param("reuse", marks=pytest.mark.slow)])
 def test_same_seed_same_image_bitwise(method):
     sc = load_scene(REPO / "scenes" / "gold-ring.xml", width=40, height=30)
     a = render(sc, method=method, spp=6, seed=3, progress=False).image

@@ -127,6 +127,8 @@ def _region_ratio(ours, theirs, mask):
     return a.mean(), b.mean(), se
 
 
+# Slow: its own SMS program builds cold in CI (the default suite's 15-minute budget).
+@pytest.mark.slow
 def test_sms_caustic_on_a_plastic_floor_agrees_with_mitsuba(tmp_path, cl_device):
     pytest.importorskip("mitsuba")
     from mitsuba_oracle import agreement, render_mitsuba

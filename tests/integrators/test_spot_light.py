@@ -188,6 +188,8 @@ LIGHTS = {
 }
 
 
+# Slow: its own SMS program builds cold in CI (the default suite's 15-minute budget).
+@pytest.mark.slow
 def test_spot_sms_takes_the_profile_along_the_chain(tmp_path, cl_device):
     from causticl.rendering.engine import render
 

@@ -53,6 +53,8 @@ def test_static_scene_temporal_matches_spatial():
     assert sols[True] >= sols[False]
 
 
+# Slow: its own SMS program builds cold in CI (the default suite's 15-minute budget).
+@pytest.mark.slow
 def test_moving_light_every_record_is_solved_again():
     """With the light moving, the previous frame's records are only starting points: every start
     of frame k + 1 runs a fresh Newton solve (walks + seeds that missed = starts)."""

@@ -146,6 +146,8 @@ def _region(ours, theirs, mask):
     return a.mean(), b.mean(), se
 
 
+# Slow: its own SMS program builds cold in CI (the default suite's 15-minute budget).
+@pytest.mark.slow
 def test_sms_caustic_through_thin_panes_agrees_with_mitsuba(tmp_path, cl_device):
     pytest.importorskip("mitsuba")
     from mitsuba_oracle import agreement, render_mitsuba
