@@ -15,24 +15,11 @@ import pytest
 
 from causticl.scene import load_scene
 
-W, H = 32, 24
-HEADER = f"""<scene version="3.0.0">
-    <default name="width" value="{W}"/>
-    <default name="height" value="{H}"/>
-    <default name="spp" value="16"/>
-    <integrator type="path"><integer name="max_depth" value="6"/></integrator>
-    <sensor type="perspective">
-        <float name="fov" value="{{fov}}"/>
-        <transform name="to_world"><lookat {{lookat}} up="0, 1, 0"/></transform>
-        <sampler type="independent"><integer name="sample_count" value="$spp"/></sampler>
-        <film type="hdrfilm">
-            <integer name="width" value="$width"/><integer name="height" value="$height"/>
-            <rfilter type="box"/>
-        </film>
-    </sensor>
-"""
+from mitsuba_oracle import scene_header
 
-PT_SCENE = HEADER.format(fov=55, lookat='origin="0.3, 1.2, 2.7" target="0, 0.4, 0"') + """
+W, H = 32, 24
+
+PT_SCENE = scene_header(W, H, fov=55, lookat='origin="0.3, 1.2, 2.7" target="0, 0.4, 0"') + """
     <shape type="rectangle">
         <transform name="to_world"><scale value="3"/><rotate x="1" angle="-90"/></transform>
         <bsdf type="plastic">
@@ -71,7 +58,7 @@ PT_SCENE = HEADER.format(fov=55, lookat='origin="0.3, 1.2, 2.7" target="0, 0.4, 
 # the floor below the camera's line of sight, at the point whose coating reflects the mirror's
 # image of the light back to the camera: one floor patch holds both the SMS caustic and the
 # path-traced reflection.
-SMS_SCENE = HEADER.format(fov=50, lookat='origin="0, 1.87, 2.34" target="0, 0.3, -0.3"') + """
+SMS_SCENE = scene_header(W, H, fov=50, lookat='origin="0, 1.87, 2.34" target="0, 0.3, -0.3"') + """
     <shape type="rectangle">
         <transform name="to_world"><scale value="4"/><rotate x="1" angle="-90"/></transform>
         <bsdf type="plastic"><rgb name="diffuse_reflectance" value="{floor}"/><float name="int_ior" value="2.4"/></bsdf>

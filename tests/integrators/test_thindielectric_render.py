@@ -22,27 +22,14 @@ import pytest
 
 from causticl.scene import load_scene
 
+from mitsuba_oracle import scene_header
+
 W, H = 32, 24
-HEADER = f"""<scene version="3.0.0">
-    <default name="width" value="{W}"/>
-    <default name="height" value="{H}"/>
-    <default name="spp" value="16"/>
-    <integrator type="path"><integer name="max_depth" value="6"/></integrator>
-    <sensor type="perspective">
-        <float name="fov" value="{{fov}}"/>
-        <transform name="to_world"><lookat {{lookat}} up="0, 1, 0"/></transform>
-        <sampler type="independent"><integer name="sample_count" value="$spp"/></sampler>
-        <film type="hdrfilm">
-            <integer name="width" value="$width"/><integer name="height" value="$height"/>
-            <rfilter type="box"/>
-        </film>
-    </sensor>
-"""
 
 # The light's footprint on the floor is cut by the tilted pane above it (its shadow is the
 # light's image through the pane, tinted); the standing pane, whose normal faces away from the
 # camera, is seen from behind, with the sphere's lower half through it.
-PT_SCENE = HEADER.format(fov=55, lookat='origin="0.2, 1.5, 2.6" target="0, 0.3, 0"') + """
+PT_SCENE = scene_header(W, H, fov=55, lookat='origin="0.2, 1.5, 2.6" target="0, 0.3, 0"') + """
     <shape type="rectangle">
         <transform name="to_world"><scale value="3"/><rotate x="1" angle="-90"/></transform>
         <bsdf type="diffuse"><rgb name="reflectance" value="0.6, 0.55, 0.5"/></bsdf>
@@ -76,7 +63,7 @@ PT_SCENE = HEADER.format(fov=55, lookat='origin="0.2, 1.5, 2.6" target="0, 0.3, 
 # pane B in the floor-to-mirror beam on the -x side. The light is wider than the gap between
 # them, so most caustic pixels receive both paths through a pane and paths SMS solves.
 # PANES_OUT lifts both panes out of the scene, for the variant that shows where the caustic falls.
-SMS_SCENE = HEADER.format(fov=50, lookat='origin="0, 1.87, 2.34" target="0, 0.3, -0.3"') + """
+SMS_SCENE = scene_header(W, H, fov=50, lookat='origin="0, 1.87, 2.34" target="0, 0.3, -0.3"') + """
     <shape type="rectangle">
         <transform name="to_world"><scale value="4"/><rotate x="1" angle="-90"/></transform>
         <bsdf type="diffuse"><rgb name="reflectance" value="0.6, 0.5, 0.4"/></bsdf>

@@ -16,3 +16,23 @@ def render_mitsuba(path, spp: int, seed: int, **params):
     else:
         w, h = int(params["width"]), int(params["height"])
     return _render_mitsuba(path, spp, seed, w, h)
+
+
+def scene_header(width: int, height: int, fov: float, lookat: str) -> str:
+    """The opening of a small test scene for both renderers: a path integrator (depth 6), a
+    perspective camera looking as `lookat` says, a box-filtered film; spp is the `$spp` default."""
+    return f"""<scene version="3.0.0">
+    <default name="width" value="{width}"/>
+    <default name="height" value="{height}"/>
+    <default name="spp" value="16"/>
+    <integrator type="path"><integer name="max_depth" value="6"/></integrator>
+    <sensor type="perspective">
+        <float name="fov" value="{fov}"/>
+        <transform name="to_world"><lookat {lookat} up="0, 1, 0"/></transform>
+        <sampler type="independent"><integer name="sample_count" value="$spp"/></sampler>
+        <film type="hdrfilm">
+            <integer name="width" value="$width"/><integer name="height" value="$height"/>
+            <rfilter type="box"/>
+        </film>
+    </sensor>
+"""
