@@ -4,8 +4,9 @@
 // path came from (camera side), wo the other one (Mitsuba's si.wi / wo).
 //
 // Feature switches from the host (HAS_DIFFUSE, HAS_CONDUCTOR, HAS_ROUGHCONDUCTOR, HAS_DIELECTRIC,
-// HAS_ROUGHDIELECTRIC, HAS_PLASTIC, HAS_THINDIELECTRIC) decide which kinds are compiled in; any subset
-// builds, and a kind left out dispatches to "no sample" / zero.
+// HAS_ROUGHDIELECTRIC, HAS_PLASTIC, HAS_THINDIELECTRIC, HAS_ROUGHPLASTIC) decide which kinds are compiled
+// in; any subset builds, and a kind left out dispatches to "no sample" / zero. `tables` holds the
+// host's per-material tables (rough plastic's transmittance); without HAS_ROUGHPLASTIC it is 0.
 #pragma once
 
 #include "bsdf/types.h"
@@ -17,6 +18,7 @@
 #include "bsdf/dielectric.h"
 #include "bsdf/plastic.h"
 #include "bsdf/thindielectric.h"
+#include "bsdf/roughplastic.h"
 
 // Smooth conductors, dielectrics and thin dielectrics: only bsdf_sample sees them; eval and pdf
 // are 0, and no light is sampled at them. Plastic's delta lobe sits beside a diffuse one, so
@@ -44,7 +46,7 @@ inline bool bsdf_flip_side(const Material* m, vec3 wi) {
            m->kind != MAT_THINDIELECTRIC;
 }
 
-inline BSDFSample bsdf_sample(const Material* m, vec3 base_color, vec3 wi, float u_lobe, float2 u) {
+inline BSDFSample bsdf_sample(const Material* m, BSDFTables tables, vec3 base_color, vec3 wi, float u_lobe, float2 u) {
     BSDFSample bs = bsdf_no_sample();
     bool flip = bsdf_flip_side(m, wi);
     vec3 wi_up = flip ? v3(wi.x, wi.y, -wi.z) : wi;
@@ -81,6 +83,11 @@ inline BSDFSample bsdf_sample(const Material* m, vec3 base_color, vec3 wi, float
     case MAT_THINDIELECTRIC:
         return thindielectric_sample(m, wi, u_lobe);
 #endif
+#ifdef HAS_ROUGHPLASTIC
+    case MAT_ROUGHPLASTIC:
+        bs = roughplastic_sample(m, tables, base_color, wi_up, u_lobe, u);
+        break;
+#endif
     default:
         break;
     }
@@ -89,7 +96,7 @@ inline BSDFSample bsdf_sample(const Material* m, vec3 base_color, vec3 wi, float
 }
 
 // f(wi, wo) |cos(wo)|; 0 for delta lobes.
-inline vec3 bsdf_eval(const Material* m, vec3 base_color, vec3 wi, vec3 wo) {
+inline vec3 bsdf_eval(const Material* m, BSDFTables tables, vec3 base_color, vec3 wi, vec3 wo) {
     if (bsdf_flip_side(m, wi)) {
         wi.z = -wi.z;
         wo.z = -wo.z;
@@ -111,13 +118,17 @@ inline vec3 bsdf_eval(const Material* m, vec3 base_color, vec3 wi, vec3 wo) {
     case MAT_PLASTIC:
         return plastic_eval(m, base_color, wi, wo);
 #endif
+#ifdef HAS_ROUGHPLASTIC
+    case MAT_ROUGHPLASTIC:
+        return roughplastic_eval(m, tables, base_color, wi, wo);
+#endif
     default:
         return v3s(0.0f);
     }
 }
 
 // Solid-angle density of bsdf_sample's wo (all lobes together); 0 for delta lobes.
-inline float bsdf_pdf(const Material* m, vec3 wi, vec3 wo) {
+inline float bsdf_pdf(const Material* m, BSDFTables tables, vec3 wi, vec3 wo) {
     if (bsdf_flip_side(m, wi)) {
         wi.z = -wi.z;
         wo.z = -wo.z;
@@ -138,6 +149,10 @@ inline float bsdf_pdf(const Material* m, vec3 wi, vec3 wo) {
 #ifdef HAS_PLASTIC
     case MAT_PLASTIC:
         return plastic_pdf(m, wi, wo);
+#endif
+#ifdef HAS_ROUGHPLASTIC
+    case MAT_ROUGHPLASTIC:
+        return roughplastic_pdf(m, tables, wi, wo);
 #endif
     default:
         return 0.0f;

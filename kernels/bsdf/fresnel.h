@@ -30,7 +30,8 @@ inline vec3 fresnel_conductor(float cos_i, vec3 eta, vec3 k) {
 }
 #endif
 
-#if defined(HAS_DIELECTRIC) || defined(HAS_ROUGHDIELECTRIC) || defined(HAS_PLASTIC) || defined(HAS_THINDIELECTRIC)
+#if defined(HAS_DIELECTRIC) || defined(HAS_ROUGHDIELECTRIC) || defined(HAS_PLASTIC) || defined(HAS_THINDIELECTRIC) || \
+    defined(HAS_ROUGHPLASTIC)
 // Reflectance of a dielectric interface with relative IOR eta = int / ext (Mitsuba's fresnel()).
 // cos_i is signed: negative means the incident direction lies inside (below the normal), and the
 // interface is then seen with 1 / eta. Outputs: cos_t the signed cosine of the refracted

@@ -8,7 +8,7 @@
 #include "common/math.h"
 #include "common/structs.h"
 
-#if defined(HAS_MICROFACET) || defined(HAS_ROUGHCONDUCTOR) || defined(HAS_ROUGHDIELECTRIC)
+#if defined(HAS_MICROFACET) || defined(HAS_ROUGHCONDUCTOR) || defined(HAS_ROUGHDIELECTRIC) || defined(HAS_ROUGHPLASTIC)
 
 #include "bsdf/warp.h"
 

@@ -5,7 +5,7 @@
 #include "common/math.h"
 #include "common/structs.h"
 
-#if defined(HAS_ROUGHCONDUCTOR) || defined(HAS_ROUGHDIELECTRIC)
+#if defined(HAS_ROUGHCONDUCTOR) || defined(HAS_ROUGHDIELECTRIC) || defined(HAS_ROUGHPLASTIC)
 #ifndef HAS_MICROFACET
 #define HAS_MICROFACET 1
 #endif
@@ -17,6 +17,10 @@
 #define BSDF_DELTA 4
 #define BSDF_DIFFUSE 8
 #define BSDF_GLOSSY 16
+
+// Numbers a lobe reads by material that are too many for Material: the host's tables
+// (upload/materials.py), indexed by Material.table. Scenes without such a lobe pass none (0).
+typedef __global const float* BSDFTables;
 
 typedef struct {
     vec3 wo;

@@ -59,18 +59,22 @@ typedef struct {
 #define MAT_ROUGHDIELECTRIC 4
 #define MAT_PLASTIC 5
 #define MAT_THINDIELECTRIC 6
+#define MAT_ROUGHPLASTIC 7
 
 // ---- material flags ----
 #define MAT_TWOSIDED 1
 #define MAT_GGX 2              // microfacet distribution: GGX if set, else Beckmann
 #define MAT_SAMPLE_VISIBLE 4   // sample visible normals
-#define MAT_NONLINEAR 8        // plastic: Mitsuba's `nonlinear` (the colour shift of inter-reflection)
+#define MAT_NONLINEAR 8        // (rough)plastic: Mitsuba's `nonlinear` (the colour shift of inter-reflection)
+// Entries of a rough plastic's transmittance table in the BSDF table buffer (Mitsuba 3's resolution)
+#define MAT_TABLE_RES 64
 
 typedef struct {
-    float4 color;      // diffuse, plastic: reflectance when texture < 0; conductor, (thin)dielectric: specular reflectance
-    float4 color2;     // (thin)dielectric: specular transmittance; plastic: specular reflectance
+    float4 color;      // diffuse, (rough)plastic: reflectance when texture < 0; conductor, (thin)dielectric: specular reflectance
+    float4 color2;     // (thin)dielectric: specular transmittance; (rough)plastic: specular reflectance
     float4 eta;        // conductor: real IOR (rgb); (thin)dielectric: x = int_ior / ext_ior; plastic: x the
-                       //   same, y fdr_int, z the specular sampling weight (bsdf/plastic.h)
+                       //   same, y fdr_int, z the specular sampling weight (bsdf/plastic.h); roughplastic:
+                       //   x the same, y the internal reflectance, z the weight (bsdf/roughplastic.h)
     float4 k;          // conductor: imaginary IOR (rgb)
     int kind;
     int flags;
@@ -78,7 +82,7 @@ typedef struct {
     int normalmap;     // index into the normal maps, or -1
     float alpha_u;
     float alpha_v;
-    float pad0;
+    int table;         // roughplastic: first entry of its transmittance table in the BSDF tables, else -1
     float pad1;
 } Material;
 

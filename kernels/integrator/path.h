@@ -152,14 +152,14 @@ SIMD_SAFE_INLINE PathResult trace_path(const SceneData* sc, vec3 o, vec3 d, Rng*
             LightSample ls = light_sample(sc, sh.p, rng_next(rng), rng_next2(rng));
             if (ls.pdf > 0.0f) {
                 vec3 wo = frame_to_local(f, ls.wi);
-                vec3 fv = bsdf_eval(m, base, wi, wo);
+                vec3 fv = bsdf_eval(m, SCENE_BSDF_TABLES(sc), base, wi, wo);
                 bool nee_covered = false;
 #ifdef SMS
                 bool nee_transmits = v3_dot(sh.ng, -d) * v3_dot(sh.ng, ls.wi) < 0.0f;
                 nee_covered = is_caster && sms_event(m, nee_transmits) && sms_covers(sc, sms_depth, sms_chain, depth - sms_depth, ls.light);
 #endif
                 if (!nee_covered && !v3_is_black(fv) && !shadow_ray_blocked(sc, sh.p, sh.ng, sh.prim, ls.wi, ls.dist)) {
-                    float w = ls.delta ? 1.0f : mis_power(ls.pdf, bsdf_pdf(m, wi, wo));
+                    float w = ls.delta ? 1.0f : mis_power(ls.pdf, bsdf_pdf(m, SCENE_BSDF_TABLES(sc), wi, wo));
                     vec3 c = beta * fv * ls.radiance * (w / ls.pdf);
                     res.L += c;
 #ifdef CAUSTICS_LAYER
@@ -185,7 +185,7 @@ SIMD_SAFE_INLINE PathResult trace_path(const SceneData* sc, vec3 o, vec3 d, Rng*
         }
 #endif
         float u_lobe = rng_next(rng);
-        BSDFSample bs = bsdf_sample(m, base, wi, u_lobe, rng_next2(rng));
+        BSDFSample bs = bsdf_sample(m, SCENE_BSDF_TABLES(sc), base, wi, u_lobe, rng_next2(rng));
         if (bs.flags == 0 || !(v3_max_comp(bs.weight) > 0.0f)) break;
         vec3 wo_world = frame_to_world(f, bs.wo);
         // Shading normals (interpolated or mapped) can send a sample to the wrong side of the

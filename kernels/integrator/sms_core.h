@@ -318,7 +318,7 @@ inline vec3 glossy_vertex_weight(const SceneData* sc, const RS(MVertex)* v, vec3
     f.n = RS(r3_to_f3)(v->n);
     Material mat = sc->materials[v->material];
     vec3 li = frame_to_local(f, wi), lo = frame_to_local(f, wo);
-    vec3 fv = bsdf_eval(&mat, v3s(1.0f), li, lo);
+    vec3 fv = bsdf_eval(&mat, SCENE_BSDF_TABLES(sc), v3s(1.0f), li, lo);
     vec3 h = frame_to_world(f, co->m);
     float jac;
     if (v->eta == RL(1.0)) {
@@ -425,7 +425,7 @@ SIMD_SAFE_INLINE vec3 sms_contribution(const SceneData* sc, const Receiver* rc, 
     }
     vec3 d1 = v3_normalize(RS(r3_to_f3)(ch->v[0].p) - rc->x0);
     Material m0 = sc->materials[rc->material0];
-    vec3 f0 = bsdf_eval(&m0, rc->base, rc->wi0_local, frame_to_local(rc->frame0, d1));
+    vec3 f0 = bsdf_eval(&m0, SCENE_BSDF_TABLES(sc), rc->base, rc->wi0_local, frame_to_local(rc->frame0, d1));
     vec3 unit = f0 * chain_throughput(sc, ch, rc->x0, lp->p, co) * radiance;
     if (*clamped) *removed = unit * ((g_full - g) * lp->weight);
     return unit * (g * lp->weight);

@@ -36,7 +36,16 @@ typedef struct {
     __global const float4* nm_moments;  // the two-stage walk's LEAN slope moments
 #endif
 #endif
+#ifdef HAS_ROUGHPLASTIC
+    BSDFTables bsdf_tables;  // rough plastic's transmittance tables (bsdf/roughplastic.h)
+#endif
 } SceneData;
+
+#ifdef HAS_ROUGHPLASTIC
+#define SCENE_BSDF_TABLES(sc) ((sc)->bsdf_tables)
+#else
+#define SCENE_BSDF_TABLES(sc) ((BSDFTables)0)
+#endif
 
 #include "generated/scene_args.h"
 

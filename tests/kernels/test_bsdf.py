@@ -30,7 +30,7 @@ pytestmark = pytest.mark.filterwarnings("ignore::pyopencl.RepeatedKernelRetrieva
 
 KERNELS = kernelsrc.kernels_dir()
 ALL_FEATURES = ("HAS_DIFFUSE", "HAS_CONDUCTOR", "HAS_ROUGHCONDUCTOR", "HAS_DIELECTRIC", "HAS_ROUGHDIELECTRIC", "HAS_PLASTIC",
-                "HAS_THINDIELECTRIC")
+                "HAS_THINDIELECTRIC", "HAS_ROUGHPLASTIC")
 
 
 # MAT_* and BSDF_* are the host's constants, which tests/kernels/test_structs.py probes against
@@ -201,25 +201,30 @@ class BsdfKernels:
         return Samples(wo_pdf[:, :3].astype(np.float64), wo_pdf[:, 3].astype(np.float64),
                        weight_eta[:, :3].astype(np.float64), weight_eta[:, 3].astype(np.float64), flags)
 
-    def sample(self, mat, wi, rnd) -> Samples:
+    @staticmethod
+    def _tables(tables) -> np.ndarray:
+        """The BSDF table buffer: the material's (rough plastic), else one unused entry."""
+        return np.zeros(1, np.float32) if tables is None else np.ascontiguousarray(tables, np.float32)
+
+    def sample(self, mat, wi, rnd, tables=None) -> Samples:
         """rnd[:, 0] = u_lobe, rnd[:, 1:3] = u; one wi per row."""
         n = len(wi)
         outs = self._sample_out(n)
-        self._run("bsdf_sample_given", n, mat, _f4(wi), _f4(rnd), *outs, np.int32(n))
+        self._run("bsdf_sample_given", n, mat, self._tables(tables), _f4(wi), _f4(rnd), *outs, np.int32(n))
         return self._samples(*outs)
 
-    def sample_rng(self, mat, wi, n, seed) -> Samples:
+    def sample_rng(self, mat, wi, n, seed, tables=None) -> Samples:
         outs = self._sample_out(n)
-        self._run("bsdf_sample_rng", n, mat, _f4(wi), np.uint32(seed), *outs, np.int32(n))
+        self._run("bsdf_sample_rng", n, mat, self._tables(tables), _f4(wi), np.uint32(seed), *outs, np.int32(n))
         return self._samples(*outs)
 
-    def eval_pdf(self, mat, wi, wo) -> tuple[np.ndarray, np.ndarray]:
+    def eval_pdf(self, mat, wi, wo, tables=None) -> tuple[np.ndarray, np.ndarray]:
         """wi is one direction or one per wo."""
         wi = np.asarray(wi)
         n = len(wo)
         stride = 1 if wi.ndim == 2 else 0
         out = np.zeros((n, 4), np.float32)
-        self._run("bsdf_eval_pdf", n, mat, _f4(wi), _f4(wo), out, np.int32(stride), np.int32(n))
+        self._run("bsdf_eval_pdf", n, mat, self._tables(tables), _f4(wi), _f4(wo), out, np.int32(stride), np.int32(n))
         return out[:, :3].astype(np.float64), out[:, 3].astype(np.float64)
 
     def is_delta(self, mat) -> bool:
@@ -777,10 +782,11 @@ SUBSET_KERNEL = """
 __kernel void bsdf_subset(__global const Material* mat, __global float4* out) {
     Material m = mat[0];
     vec3 wi = v3(0.0f, 0.6f, 0.8f), wo = v3(0.0f, -0.6f, 0.8f);
-    BSDFSample bs = bsdf_sample(&m, v3s(0.5f), wi, 0.3f, (float2)(0.2f, 0.7f));
+    BSDFTables tables = 0;
+    BSDFSample bs = bsdf_sample(&m, tables, v3s(0.5f), wi, 0.3f, (float2)(0.2f, 0.7f));
     out[0] = v4_from3(bs.wo, bs.pdf);
     out[1] = v4_from3(bs.weight, (float)bs.flags);
-    out[2] = v4_from3(bsdf_eval(&m, v3s(0.5f), wi, wo), bsdf_pdf(&m, wi, wo));
+    out[2] = v4_from3(bsdf_eval(&m, tables, v3s(0.5f), wi, wo), bsdf_pdf(&m, tables, wi, wo));
     out[3] = (float4)(bsdf_is_delta(&m) ? 1.0f : 0.0f, 0.0f, 0.0f, 0.0f);
 }
 """
@@ -794,11 +800,13 @@ FEATURE_SYMBOLS = {
     "roughdielectric_sample": {"HAS_ROUGHDIELECTRIC"},
     "plastic_sample": {"HAS_PLASTIC"},
     "thindielectric_sample": {"HAS_THINDIELECTRIC"},
+    "roughplastic_sample": {"HAS_ROUGHPLASTIC"},
+    "roughplastic_transmittance": {"HAS_ROUGHPLASTIC"},
     "fresnel_conductor": {"HAS_CONDUCTOR", "HAS_ROUGHCONDUCTOR"},
-    "fresnel_dielectric": {"HAS_DIELECTRIC", "HAS_ROUGHDIELECTRIC", "HAS_PLASTIC", "HAS_THINDIELECTRIC"},
-    "mf_D": {"HAS_ROUGHCONDUCTOR", "HAS_ROUGHDIELECTRIC"},
-    "mf_erfinv": {"HAS_ROUGHCONDUCTOR", "HAS_ROUGHDIELECTRIC"},
-    "warp_disk_concentric": {"HAS_DIFFUSE", "HAS_ROUGHCONDUCTOR", "HAS_ROUGHDIELECTRIC", "HAS_PLASTIC"},
+    "fresnel_dielectric": {"HAS_DIELECTRIC", "HAS_ROUGHDIELECTRIC", "HAS_PLASTIC", "HAS_THINDIELECTRIC", "HAS_ROUGHPLASTIC"},
+    "mf_D": {"HAS_ROUGHCONDUCTOR", "HAS_ROUGHDIELECTRIC", "HAS_ROUGHPLASTIC"},
+    "mf_erfinv": {"HAS_ROUGHCONDUCTOR", "HAS_ROUGHDIELECTRIC", "HAS_ROUGHPLASTIC"},
+    "warp_disk_concentric": {"HAS_DIFFUSE", "HAS_ROUGHCONDUCTOR", "HAS_ROUGHDIELECTRIC", "HAS_PLASTIC", "HAS_ROUGHPLASTIC"},
 }
 
 SUBSETS = [frozenset(c) for r in range(len(ALL_FEATURES) + 1) for c in itertools.combinations(ALL_FEATURES, r)]

@@ -31,10 +31,14 @@ MAT_DIELECTRIC = 3
 MAT_ROUGHDIELECTRIC = 4
 MAT_PLASTIC = 5
 MAT_THINDIELECTRIC = 6
+MAT_ROUGHPLASTIC = 7
 MAT_TWOSIDED = 1
 MAT_GGX = 2
 MAT_SAMPLE_VISIBLE = 4
 MAT_NONLINEAR = 8
+# Entries of a rough plastic's external-transmittance table (Material.table, bsdf/roughplastic.h):
+# Mitsuba 3's resolution, so that both interpolate the same nodes.
+MAT_TABLE_RES = 64
 
 # TextureInfo.kind
 TEX_BITMAP = 0
@@ -88,6 +92,7 @@ MAT_KIND = {
     "roughdielectric": MAT_ROUGHDIELECTRIC,
     "plastic": MAT_PLASTIC,
     "thindielectric": MAT_THINDIELECTRIC,
+    "roughplastic": MAT_ROUGHPLASTIC,
 }
 LIGHT_KIND = {"area": LIGHT_AREA, "point": LIGHT_POINT, "directional": LIGHT_DIRECTIONAL, "constant": LIGHT_CONSTANT, "spot": LIGHT_SPOT}
 TEX_KIND = {"bitmap": TEX_BITMAP, "checker": TEX_CHECKER, "tiles": TEX_TILES}

@@ -59,7 +59,9 @@ FIELDS: dict[str, list[tuple[str, str]]] = {
     + _f("area", "inv_area"),
     "Material": _f4("color", "color2", "eta", "k")
     + _i("kind", "flags", "texture", "normalmap")
-    + _f("alpha_u", "alpha_v", "pad0", "pad1"),
+    + _f("alpha_u", "alpha_v")
+    + _i("table")
+    + _f("pad1"),
     "TextureInfo": _f4("color0", "color1", "uv_row0", "uv_row1")
     + _i("kind", "width", "height", "offset")
     + _f("tiles", "grout")

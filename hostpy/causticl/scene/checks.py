@@ -261,7 +261,7 @@ def check_magnitudes(scene: model.Scene, where: str) -> None:
 # that a scene built or edited in Python is refused with the same one-line InputError as a file.
 
 SHAPE_KINDS = ("rectangle", "disk", "sphere", "cylinder", "mesh")
-MATERIAL_KINDS = ("diffuse", "conductor", "roughconductor", "dielectric", "roughdielectric", "plastic", "thindielectric")
+MATERIAL_KINDS = ("diffuse", "conductor", "roughconductor", "dielectric", "roughdielectric", "plastic", "roughplastic", "thindielectric")
 EMITTER_KINDS = ("area", "point", "spot", "directional", "constant")
 TEXTURE_KINDS = ("constant", "bitmap", "checker", "tiles")
 TEXTURE_FILTERS = ("bilinear", "nearest")
@@ -432,8 +432,23 @@ def check_material_fields(m, where: str, label: str) -> None:
     _flag(where, f"{label} sample_visible", m.sample_visible, optional=False)
     _flag(where, f"{label} twosided", m.twosided, optional=False)
     _flag(where, f"{label} nonlinear", m.nonlinear, optional=False)
+    problem = roughplastic_problem(m)
+    if problem:
+        raise InputError(one_line(f"{where}: {label} {problem[1]}"))
     if m.normalmap is not None:
         _check_normalmap(where, f"{label} normalmap", m.normalmap)
+
+
+def roughplastic_problem(m) -> tuple[str, str] | None:
+    """(field, why) where a rough plastic breaks Mitsuba 3's rules for it: its roughness is
+    isotropic and its coating must change the index (the loaders give the field's line)."""
+    if m.kind != "roughplastic":
+        return None
+    if m.alpha_u != m.alpha_v:
+        return "alpha_u", f"alpha_u {m.alpha_u:g} and alpha_v {m.alpha_v:g} differ: a rough plastic's roughness is isotropic (give alpha)"
+    if m.int_ior == m.ext_ior:
+        return "int_ior", f"int_ior and ext_ior are both {m.int_ior:g}: a rough plastic's coating must change the index"
+    return None
 
 
 def _check_mesh(where: str, label: str, s) -> None:
@@ -479,11 +494,12 @@ def check_shape_fields(scene: model.Scene, i: int, s, where: str) -> None:
 
 
 # A manifold walk solves through a surface that reflects or refracts all the light smoothly, so
-# that the chain's directions are the surface's to choose. Plastic reflects part of the light and
-# scatters the rest; a thin dielectric reflects part and lets the rest through unbent, so it
+# that the chain's directions are the surface's to choose. Plastic, smooth or rough, reflects
+# part of the light and scatters the rest; a thin dielectric reflects part and lets the rest through unbent, so it
 # focuses nothing and SMS treats it as an obstacle (the path tracer carries the light through it).
 _NOT_CASTERS = {
     "plastic": "which SMS cannot walk through (it is a receiver: drop the tag or give the shape a conductor or dielectric)",
+    "roughplastic": "which SMS cannot walk through (it is a receiver: drop the tag or give the shape a conductor or dielectric)",
     "thindielectric": ("which lets light through without bending it, so no manifold walk solves through it (the path tracer "
                        "carries the light it passes: drop the tag, or model the glass as a closed dielectric shape)"),
 }

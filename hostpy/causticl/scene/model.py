@@ -66,12 +66,15 @@ class NormalMap:
 @dataclass
 class Material:
     """kind: diffuse | conductor | roughconductor | dielectric | roughdielectric | plastic |
-    thindielectric.
+    roughplastic | thindielectric.
 
     plastic (Mitsuba 3's smooth plastic): `reflectance` is its diffuse_reflectance,
     `specular_reflectance` the coating's tint, `int_ior` / `ext_ior` the coating's IORs (the
     loaders give Mitsuba's default, polypropylene, in place of the dielectrics' bk7) and
     `nonlinear` Mitsuba's flag of that name.
+
+    roughplastic (Mitsuba 3's): plastic's fields with a rough coating, `alpha_u` (= `alpha_v`:
+    Mitsuba's is isotropic), `distribution` and `sample_visible` as the rough metals'.
 
     thindielectric (Mitsuba 3's): a pane of glass modelled as one sheet, `int_ior` / `ext_ior`
     its IORs (bk7 in air by default), `specular_reflectance` and `specular_transmittance` the
@@ -92,13 +95,13 @@ class Material:
     distribution: str = "beckmann"  # or 'ggx'
     sample_visible: bool = True
     twosided: bool = False
-    nonlinear: bool = False  # plastic: the colour shift of the light inter-reflected under the coating
+    nonlinear: bool = False  # (rough)plastic: the colour shift of the light inter-reflected under the coating
     normalmap: NormalMap | None = None
 
     @property
     def has_base_color(self) -> bool:
         """Whether `reflectance` (a colour or a texture) is part of the BSDF."""
-        return self.kind in ("diffuse", "plastic")
+        return self.kind in ("diffuse", "plastic", "roughplastic")
 
     @property
     def is_dielectric(self) -> bool:
@@ -115,8 +118,14 @@ class Material:
         return self.kind in ("conductor", "roughconductor")
 
     @property
+    def is_plastic(self) -> bool:
+        """A dielectric coating over a diffuse base, smooth or rough."""
+        return self.kind in ("plastic", "roughplastic")
+
+    @property
     def is_rough(self) -> bool:
-        return self.kind in ("roughconductor", "roughdielectric")
+        """Whether the BSDF has a microfacet roughness (alpha, distribution, sample_visible)."""
+        return self.kind in ("roughconductor", "roughdielectric", "roughplastic")
 
     @property
     def is_specular(self) -> bool:

@@ -36,6 +36,7 @@ _MATERIAL_SWITCH = {
     "roughdielectric": "HAS_ROUGHDIELECTRIC",
     "plastic": "HAS_PLASTIC",
     "thindielectric": "HAS_THINDIELECTRIC",
+    "roughplastic": "HAS_ROUGHPLASTIC",
 }
 _LIGHT_SWITCH = {
     "area": "HAS_AREA_LIGHT",

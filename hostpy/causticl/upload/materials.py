@@ -1,6 +1,8 @@
 """Scene materials -> the Material and TextureInfo arrays the kernels read (kernels/common/structs.h),
 with the per-material numbers a kernel cannot derive from one shading point: plastic's diffuse
-Fresnel reflectance and its specular sampling weight, which needs the mean of the whole texture.
+Fresnel reflectance and its specular sampling weight, which needs the mean of the whole texture;
+rough plastic's transmittance table and internal reflectance (upload/microfacet_tables.py), the
+tables in a buffer of their own (SceneData.bsdf_tables, Material.table).
 """
 
 from __future__ import annotations
@@ -17,10 +19,12 @@ from causticl.opencl.constants import (
     MAT_KIND,
     MAT_NONLINEAR,
     MAT_SAMPLE_VISIBLE,
+    MAT_TABLE_RES,
     MAT_TWOSIDED,
     TEX_KIND,
 )
 from causticl.scene.model import Material, Scene, Texture
+from causticl.upload.microfacet_tables import rough_interface_tables
 
 # Mitsuba 3's luminance of linear sRGB (core/spectrum.h), what its bitmap texture's mean() averages.
 LUMINANCE = np.array([0.212671, 0.715160, 0.072169])
@@ -85,13 +89,30 @@ def fresnel_diffuse_reflectance(eta: float) -> float:
 
 
 def plastic_constants(m: Material, diffuse_mean: float) -> tuple[float, float, float]:
-    """(eta, fdr_int, specular sampling weight) of a plastic, as Mitsuba's plastic computes them
-    when its parameters change: the weight steers samples by the lobes' mean tints."""
+    """(eta, fdr_int or the internal reflectance, specular sampling weight) of a plastic or a
+    rough plastic, as Mitsuba computes them when their parameters change: the weight steers
+    samples by the lobes' mean tints. The smooth coating's reflectance from inside is Mitsuba's
+    fit; the rough one's comes from the microfacet integral."""
     eta = m.int_ior / m.ext_ior
     s_mean = float(np.mean(m.specular_reflectance))
     total = diffuse_mean + s_mean
     weight = s_mean / total if total > 0.0 else 0.5  # neither lobe reflects: any choice is black
+    if m.kind == "roughplastic":
+        return eta, rough_interface_tables(m.distribution, m.alpha_u, eta)[1], weight
     return eta, fresnel_diffuse_reflectance(1.0 / eta), weight
+
+
+def bsdf_tables(scene: Scene) -> tuple[np.ndarray, dict[int, int]]:
+    """The BSDF table buffer (float32, MAT_TABLE_RES entries per rough plastic: its external
+    transmittance at cos = 0 .. 1) and each such material's first entry."""
+    index: dict[int, int] = {}
+    rows = []
+    for i, m in enumerate(scene.materials):
+        if m.kind == "roughplastic":
+            index[i] = len(rows) * MAT_TABLE_RES
+            rows.append(rough_interface_tables(m.distribution, m.alpha_u, m.int_ior / m.ext_ior)[0])
+    values = np.concatenate(rows).astype(np.float32) if rows else np.zeros(1, np.float32)
+    return values, index
 
 
 def texture_arrays(scene: Scene) -> TexturePack:
@@ -118,7 +139,7 @@ def texture_arrays(scene: Scene) -> TexturePack:
             rec["width"], rec["height"], rec["offset"] = w, h, offset
             texels.append(px)
             offset += h * w
-        if mat.kind == "plastic":
+        if mat.is_plastic:
             pack.mean[mi] = texture_mean(t, data)
         pack.index[mi] = len(infos)
         infos.append(rec)
@@ -127,8 +148,9 @@ def texture_arrays(scene: Scene) -> TexturePack:
     return pack
 
 
-def material_array(scene: Scene, textures: TexturePack | None, nm_index: dict[int, int]) -> np.ndarray:
-    """textures: the scene's TexturePack when HAS_TEXTURES is on, else None."""
+def material_array(scene: Scene, textures: TexturePack | None, nm_index: dict[int, int], table_index: dict[int, int] | None = None) -> np.ndarray:
+    """textures: the scene's TexturePack when HAS_TEXTURES is on, else None; table_index: each
+    rough plastic's first entry in bsdf_tables' buffer (when HAS_ROUGHPLASTIC is on)."""
     out = structs.zeros("Material", len(scene.materials))
     tex_index = textures.index if textures is not None else {}
     for i, m in enumerate(scene.materials):
@@ -141,11 +163,12 @@ def material_array(scene: Scene, textures: TexturePack | None, nm_index: dict[in
             flags |= MAT_GGX
         if m.sample_visible:
             flags |= MAT_SAMPLE_VISIBLE
-        if m.kind == "plastic" and m.nonlinear:
+        if m.is_plastic and m.nonlinear:
             flags |= MAT_NONLINEAR
         r["flags"] = flags
         r["texture"] = tex_index.get(i, -1)
         r["normalmap"] = nm_index.get(i, -1)
+        r["table"] = (table_index or {}).get(i, -1)
         if m.has_base_color:
             r["color"] = _f4(m.reflectance.value if m.reflectance.kind == "constant" else [0.5, 0.5, 0.5])
         else:
@@ -155,7 +178,7 @@ def material_array(scene: Scene, textures: TexturePack | None, nm_index: dict[in
             r["eta"], r["k"] = _f4(m.eta), _f4(m.k)
         if m.has_transmittance:
             r["eta"] = _f4([m.int_ior / m.ext_ior] * 3)
-        if m.kind == "plastic":
+        if m.is_plastic:
             r["color2"] = _f4(m.specular_reflectance)
             # A texture left out of the upload (its material is on no shape) leaves the 0.5 above.
             mean = texture_mean(m.reflectance) if m.reflectance.kind == "constant" else textures.mean.get(i, 0.5) if textures else 0.5

@@ -33,7 +33,7 @@ from causticl.scene.model import Scene, Shape
 from causticl.scene.roles import shape_is_caster, shape_is_receiver
 from causticl.upload import bvh
 from causticl.upload.features import FeatureSet
-from causticl.upload.materials import material_array, texture_arrays
+from causticl.upload.materials import bsdf_tables, material_array, texture_arrays
 from causticl.upload.normalmaps import scene_normalmaps
 
 # (C parameter type, argument name, field of SceneData it fills, the feature switch it needs: None
@@ -48,6 +48,7 @@ SCENE_BUFFERS: list[tuple[str, str, str, str | tuple[str, ...] | None]] = [
     ("__global const int*", "shape_tris", "shape_tris", "HAS_TRIANGLES"),
     ("__global const float*", "shape_tri_cdf", "shape_tri_cdf", "HAS_TRIANGLES"),
     ("__global const Material*", "materials", "materials", None),
+    ("__global const float*", "bsdf_tables", "bsdf_tables", "HAS_ROUGHPLASTIC"),
     ("__global const TextureInfo*", "tex_infos", "tex.infos", "HAS_TEXTURES"),
     ("__global const float4*", "tex_texels", "tex.texels", "HAS_TEXTURES"),
     ("__global const NormalMapInfo*", "nm_infos", "nm_infos", "HAS_NORMALMAP"),
@@ -433,7 +434,10 @@ def host_scene(scene: Scene, features: FeatureSet, frame: int = 0, normalmap_cac
     nm_index: dict[int, int] = {}
     if features.has("HAS_NORMALMAP"):
         arrays["nm_infos"], arrays["nm_texels"], arrays["nm_moments"], nm_index = scene_normalmaps(scene, frame=frame, cache=normalmap_cache)
-    arrays["materials"] = material_array(scene, textures, nm_index)
+    table_index: dict[int, int] = {}
+    if features.has("HAS_ROUGHPLASTIC"):
+        arrays["bsdf_tables"], table_index = bsdf_tables(scene)
+    arrays["materials"] = material_array(scene, textures, nm_index, table_index)
     arrays["lights"], env = _light_array(scene)
     arrays["camera"] = _camera_array(scene)
     consts = _consts_array(scene, (lo, hi), radius, len(triangles), n_analytic, env)

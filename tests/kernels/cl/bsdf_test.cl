@@ -1,7 +1,8 @@
 // Test entry points for kernels/bsdf: thin wrappers that run one BSDF or microfacet function per
 // work-item on host-supplied inputs. Built with every HAS_* material switch (tests/test_bsdf.py).
 // The material comes in as a one-element buffer and is copied to private memory, as a renderer
-// kernel would; for the diffuse kind its colour doubles as the textured base colour.
+// kernel would; for the diffuse kind its colour doubles as the textured base colour. `tables` is
+// the BSDF table buffer (rough plastic's transmittance), one entry of 0 for the other kinds.
 #include "bsdf/bsdf.h"
 #include "common/rng.h"
 
@@ -12,18 +13,18 @@ inline void store_sample(BSDFSample bs, int i, __global float4* wo_pdf, __global
 }
 
 // rnd[i] = (u_lobe, u.x, u.y, unused)
-__kernel void bsdf_sample_given(__global const Material* mat, __global const float4* wi, __global const float4* rnd,
+__kernel void bsdf_sample_given(__global const Material* mat, BSDFTables tables, __global const float4* wi, __global const float4* rnd,
                                 __global float4* wo_pdf, __global float4* weight_eta, __global int* flags, int n) {
     int i = get_global_id(0);
     if (i >= n) return;
     Material m = mat[0];
     float4 r = rnd[i];
-    BSDFSample bs = bsdf_sample(&m, v3_from4(m.color), v3_from4(wi[i]), r.x, (float2)(r.y, r.z));
+    BSDFSample bs = bsdf_sample(&m, tables, v3_from4(m.color), v3_from4(wi[i]), r.x, (float2)(r.y, r.z));
     store_sample(bs, i, wo_pdf, weight_eta, flags);
 }
 
 // One incident direction, n samples from the counter-based RNG (stream = sample index).
-__kernel void bsdf_sample_rng(__global const Material* mat, __global const float4* wi, uint seed,
+__kernel void bsdf_sample_rng(__global const Material* mat, BSDFTables tables, __global const float4* wi, uint seed,
                               __global float4* wo_pdf, __global float4* weight_eta, __global int* flags, int n) {
     int i = get_global_id(0);
     if (i >= n) return;
@@ -31,18 +32,18 @@ __kernel void bsdf_sample_rng(__global const Material* mat, __global const float
     Rng rng = rng_make((uint)i, 0u, seed);
     float u_lobe = rng_next(&rng);
     float2 u = rng_next2(&rng);
-    BSDFSample bs = bsdf_sample(&m, v3_from4(m.color), v3_from4(wi[0]), u_lobe, u);
+    BSDFSample bs = bsdf_sample(&m, tables, v3_from4(m.color), v3_from4(wi[0]), u_lobe, u);
     store_sample(bs, i, wo_pdf, weight_eta, flags);
 }
 
 // out[i] = (eval, pdf); wi_stride 0 uses wi[0] for every item (pdf grids), 1 pairs wi[i] with wo[i].
-__kernel void bsdf_eval_pdf(__global const Material* mat, __global const float4* wi, __global const float4* wo,
+__kernel void bsdf_eval_pdf(__global const Material* mat, BSDFTables tables, __global const float4* wi, __global const float4* wo,
                             __global float4* out, int wi_stride, int n) {
     int i = get_global_id(0);
     if (i >= n) return;
     Material m = mat[0];
     vec3 a = v3_from4(wi[i * wi_stride]), b = v3_from4(wo[i]);
-    out[i] = v4_from3(bsdf_eval(&m, v3_from4(m.color), a, b), bsdf_pdf(&m, a, b));
+    out[i] = v4_from3(bsdf_eval(&m, tables, v3_from4(m.color), a, b), bsdf_pdf(&m, tables, a, b));
 }
 
 __kernel void bsdf_is_delta_test(__global const Material* mat, __global int* out) {

@@ -18,7 +18,7 @@ from causticl.errors import InputError
 from causticl.scene import ior as ior_tables
 from causticl.scene import model
 from causticl.scene import transform as tf
-from causticl.scene.checks import check_crop, check_film, gray_texture, role_flags
+from causticl.scene.checks import check_crop, check_film, gray_texture, role_flags, roughplastic_problem
 from causticl.scene.formats.mitsuba_instances import ROLE_PROPS, InstanceCopy, Instancing
 from causticl.scene.formats.mitsuba_tree import Node, Props, XmlDocument, float_of
 from causticl.scene.meshes import cube_mesh, load_mesh
@@ -437,6 +437,7 @@ class SceneBuilder:
             if len(inner) != 1:
                 raise self.ctx.error(node.line, f"<bsdf type='twosided'> with {len(inner)} nested BSDFs: only one (the same on both sides) is supported")
             mat = self._material(inner[0][0])
+            self._twosided_transmission(p, node, mat)
             mat.twosided = True
         elif kind == "normalmap":
             inner = p.one_child("bsdf", required=True)
@@ -466,18 +467,29 @@ class SceneBuilder:
             self._iors(p, mat, ior_tables.DEFAULT_INT_IOR)
             mat.specular_reflectance = p.color("specular_reflectance", 1.0)
             mat.specular_transmittance = p.color("specular_transmittance", 1.0)
-        elif kind == "plastic":
+        elif kind in ("plastic", "roughplastic"):
             mat = model.Material(kind=kind)
             self._iors(p, mat, ior_tables.DEFAULT_PLASTIC_INT_IOR)
             mat.reflectance = self._texture_prop(p, "diffuse_reflectance", 0.5)
             mat.specular_reflectance = p.color("specular_reflectance", 1.0)
             mat.nonlinear = p.bool("nonlinear", False)
         else:
-            raise self.ctx.error(node.line, f"<bsdf type='{kind}'> is not supported (diffuse, conductor, roughconductor, dielectric, roughdielectric, plastic, thindielectric, twosided, normalmap)")
-        if kind in ("roughconductor", "roughdielectric"):
+            raise self.ctx.error(node.line, f"<bsdf type='{kind}'> is not supported (diffuse, conductor, roughconductor, dielectric, roughdielectric, plastic, roughplastic, thindielectric, twosided, normalmap)")
+        if mat.is_rough:
             self._roughness(p, node, mat)
+        problem = roughplastic_problem(mat)
+        if problem:
+            raise self.ctx.error(p.line_of(problem[0]), f"{node.desc()}: {problem[1]}")
         p.finish()
         return mat
+
+    def _twosided_transmission(self, p: Props, node: Node, mat: model.Material) -> None:
+        """Mitsuba 3 nests only BSDFs without transmission unless allow_transmission; a thin pane
+        is the same from both sides, a dielectric entered from outside on both has no inside."""
+        if not p.bool("allow_transmission", False) and mat.has_transmittance:
+            raise self.ctx.error(node.line, f"<bsdf type='twosided'> around {mat.kind}: only BSDFs without transmission can be nested (Mitsuba 3's rule; allow_transmission overrides it)")
+        if mat.is_dielectric:
+            raise self.ctx.error(p.line_of("allow_transmission"), f"{p.where('allow_transmission')}: a twosided {mat.kind} is not supported (a thindielectric is; a dielectric is two-sided by nature)")
 
     def _iors(self, p: Props, mat: model.Material, default_int: str) -> None:
         for attr, default in (("int_ior", default_int), ("ext_ior", ior_tables.DEFAULT_EXT_IOR)):

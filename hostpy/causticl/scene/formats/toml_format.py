@@ -19,13 +19,24 @@ from causticl.normalmaps.procedural import MAX_SLOPE_CORRELATION
 from causticl.scene import ior as ior_tables
 from causticl.scene import model
 from causticl.scene import transform as tf
-from causticl.scene.checks import MAX_FILM_SIDE, TYPE_WORDS, LoadContext, check_crop, check_film, convert, field_types, gray_texture, role_flags
+from causticl.scene.checks import (
+    MAX_FILM_SIDE,
+    TYPE_WORDS,
+    LoadContext,
+    check_crop,
+    check_film,
+    convert,
+    field_types,
+    gray_texture,
+    role_flags,
+    roughplastic_problem,
+)
 from causticl.scene.formats.toml_tables import Table, scene_params, substitute, transform_of, vector_of
 from causticl.scene.meshes import load_mesh
 
 FORMAT_VERSION = 1
 SHAPE_KINDS = ("rectangle", "disk", "sphere", "cylinder", "mesh")
-MATERIAL_KINDS = ("diffuse", "conductor", "roughconductor", "dielectric", "roughdielectric", "plastic", "thindielectric")
+MATERIAL_KINDS = ("diffuse", "conductor", "roughconductor", "dielectric", "roughdielectric", "plastic", "roughplastic", "thindielectric")
 TEXTURE_KINDS = ("constant", "bitmap", "checker", "tiles")
 EMITTER_KINDS = ("point", "spot", "directional", "constant")
 ANIMATION_KINDS = ("rotate", "translate", "blur")
@@ -170,7 +181,7 @@ class _TomlLoader:
                     raise t.err("material", str(e)) from None
             mat.specular_reflectance = t.color("specular_reflectance", 1.0)
         else:
-            plastic = kind == "plastic"
+            plastic = kind in ("plastic", "roughplastic")
             int_default = ior_tables.DEFAULT_PLASTIC_INT_IOR if plastic else ior_tables.DEFAULT_INT_IOR
             for key, default in (("int_ior", int_default), ("ext_ior", ior_tables.DEFAULT_EXT_IOR)):
                 v = t.raw(key, default)
@@ -195,6 +206,9 @@ class _TomlLoader:
                 mat.alpha_u = mat.alpha_v = t.number("alpha", 0.1, positive=True)
             mat.distribution = t.string("distribution", "beckmann", choices=("beckmann", "ggx"))
             mat.sample_visible = t.boolean("sample_visible", True)
+        problem = roughplastic_problem(mat)
+        if problem:
+            raise t.err(problem[0], problem[1])
         nm = t.table("normalmap")
         if nm is not None:
             mat.normalmap = self._normalmap(nm)

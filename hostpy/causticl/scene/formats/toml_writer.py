@@ -140,7 +140,7 @@ def _material_lines(mat: model.Material, name: str, base: Path | None) -> list[s
         out.append("twosided = true")
     if mat.kind == "diffuse":
         out.append(f"reflectance = {_value(_texture_dict(mat.reflectance, base))}")
-    elif mat.kind == "plastic":
+    elif mat.is_plastic:
         out += [f"diffuse_reflectance = {_value(_texture_dict(mat.reflectance, base))}",
                 f"specular_reflectance = {_value(mat.specular_reflectance)}",
                 f"int_ior = {_value(mat.int_ior)}", f"ext_ior = {_value(mat.ext_ior)}", f"nonlinear = {_value(mat.nonlinear)}"]
