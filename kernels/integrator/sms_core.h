@@ -283,7 +283,12 @@ SIMD_SAFE_INLINE int sms_walk_from(const SceneData* sc, const Receiver* rc, vec3
 // Glossy casters (Zeltner et al. 2020): one microfacet normal per SMS call and caster, drawn from
 // D(m) cos(theta_m) in the caster's shading frame, is the target of every walk on that caster
 // (the offset manifold walk); the contribution is the full BSDF times the solid-angle-to-half-
-// vector Jacobian, divided by that density. Smooth casters walk on m = n with weight 1.
+// vector Jacobian, divided by that density. Smooth casters walk on m = n with weight 1. Only
+// rough conductors and dielectrics cast (a rough plastic's microfacets are no caster's).
+#if defined(HAS_ROUGHCONDUCTOR) || defined(HAS_ROUGHDIELECTRIC)
+#define SMS_GLOSSY_CASTERS 1
+#endif
+
 typedef struct {
     vec3 m;       // local offset normal
     float pdf;    // D(m) cos(theta_m); 1 for smooth casters
@@ -296,7 +301,7 @@ inline CasterOffset caster_offset(const SceneData* sc, int caster, Rng* rng) {
     co.pdf = 1.0f;
     co.rough = false;
     float2 u = rng_next2(rng);
-#ifdef HAS_MICROFACET
+#ifdef SMS_GLOSSY_CASTERS
     Material mat = sc->materials[sc->surf.shapes[caster].material];
     if (mat.kind == MAT_ROUGHCONDUCTOR || mat.kind == MAT_ROUGHDIELECTRIC) {
         Microfacet d = mf_from_material(&mat);
@@ -309,7 +314,7 @@ inline CasterOffset caster_offset(const SceneData* sc, int caster, Rng* rng) {
     return co;
 }
 
-#ifdef HAS_MICROFACET
+#ifdef SMS_GLOSSY_CASTERS
 // The first vertex of a glossy chain: f cos(theta_o) times d(omega_o)/d(m), over the density of m.
 inline vec3 glossy_vertex_weight(const SceneData* sc, const RS(MVertex)* v, vec3 wi, vec3 wo, const CasterOffset* co) {
     Frame f;
@@ -343,7 +348,7 @@ SIMD_SAFE_INLINE vec3 chain_throughput(const SceneData* sc, const RS(Chain)* ch,
         vec3 p = RS(r3_to_f3)(v->p), n = RS(r3_to_f3)(v->n);
         vec3 xp = i == 0 ? x0 : RS(r3_to_f3)(ch->v[i - 1].p);
         vec3 wi = v3_normalize(xp - p);
-#ifdef HAS_MICROFACET
+#ifdef SMS_GLOSSY_CASTERS
         if (i == 0 && co->rough) {
 #if MAX_CHAIN > 1
             vec3 xn = ch->k == 1 ? xl : RS(r3_to_f3)(ch->v[1].p);

@@ -60,7 +60,7 @@ METHOD_SWITCHES = {"pt": {}, "sms": {}, "sms-unbiased": {"SMS_UNBIASED": 1}, "mn
 
 ALL_CONTENT = {
     "HAS_TRIANGLES", "HAS_RECTANGLE", "HAS_DISK", "HAS_SPHERE", "HAS_CYLINDER", "HAS_DIFFUSE", "HAS_CONDUCTOR",
-    "HAS_ROUGHCONDUCTOR", "HAS_DIELECTRIC", "HAS_ROUGHDIELECTRIC", "HAS_PLASTIC", "HAS_THINDIELECTRIC", "HAS_TEXTURES",
+    "HAS_ROUGHCONDUCTOR", "HAS_DIELECTRIC", "HAS_ROUGHDIELECTRIC", "HAS_PLASTIC", "HAS_THINDIELECTRIC", "HAS_ROUGHPLASTIC", "HAS_TEXTURES",
     "HAS_NORMALMAP", "HAS_AREA_LIGHT", "HAS_POINT_LIGHT", "HAS_SPOT_LIGHT", "HAS_DIRECTIONAL_LIGHT", "HAS_ENV_LIGHT",
 }
 
@@ -100,10 +100,11 @@ MARKERS = [
     (any_of("HAS_ROUGHDIELECTRIC"), r"\broughdielectric_\w+\s*\("),
     (any_of("HAS_PLASTIC"), r"\bplastic_(sample|eval|pdf)\b"),
     (any_of("HAS_THINDIELECTRIC"), r"\bthindielectric_(sample|reflectance)\b"),
+    (any_of("HAS_ROUGHPLASTIC"), r"\broughplastic_\w+\s*\(|\bbsdf_tables\b"),
     # no function with "dielectric" in its name (Fresnel, sampling, ...) without glass, a thin
     # pane or a plastic's coating
-    (any_of("HAS_DIELECTRIC", "HAS_ROUGHDIELECTRIC", "HAS_PLASTIC", "HAS_THINDIELECTRIC"), r"\b\w*dielectric\w*\s*\("),
-    (any_of("HAS_ROUGHCONDUCTOR", "HAS_ROUGHDIELECTRIC"), r"\bmf_\w+\s*\(|\bMicrofacet\b"),
+    (any_of("HAS_DIELECTRIC", "HAS_ROUGHDIELECTRIC", "HAS_PLASTIC", "HAS_THINDIELECTRIC", "HAS_ROUGHPLASTIC"), r"\b\w*dielectric\w*\s*\("),
+    (any_of("HAS_ROUGHCONDUCTOR", "HAS_ROUGHDIELECTRIC", "HAS_ROUGHPLASTIC"), r"\bmf_\w+\s*\(|\bMicrofacet\b"),
     (any_of("HAS_TEXTURES"), r"\btex_eval\b|\bTextureData\b|\btex_infos\b"),
     (any_of("HAS_NORMALMAP"), r"\bnm_\w+"),
     (any_of("HAS_AREA_LIGHT"), r"\barea_light_pdf\b|case LIGHT_AREA\b"),
@@ -211,6 +212,7 @@ SCENE_BUFFER_FEATURE = {
     r"^tex_(infos|texels)$": any_of("HAS_TEXTURES"),
     r"^nm_(infos|texels)$": any_of("HAS_NORMALMAP"),
     r"^nm_moments$": sms_only(any_of("HAS_NORMALMAP")),  # only the two-stage walk reads them
+    r"^bsdf_tables$": any_of("HAS_ROUGHPLASTIC"),
 }
 
 

@@ -475,9 +475,9 @@ class SceneBuilder:
             mat.nonlinear = p.bool("nonlinear", False)
         else:
             raise self.ctx.error(node.line, f"<bsdf type='{kind}'> is not supported (diffuse, conductor, roughconductor, dielectric, roughdielectric, plastic, roughplastic, thindielectric, twosided, normalmap)")
-        if mat.is_rough:
+        if kind in ("roughconductor", "roughdielectric", "roughplastic"):
             self._roughness(p, node, mat)
-        problem = roughplastic_problem(mat)
+        problem = roughplastic_problem(mat) if kind == "roughplastic" else None
         if problem:
             raise self.ctx.error(p.line_of(problem[0]), f"{node.desc()}: {problem[1]}")
         p.finish()

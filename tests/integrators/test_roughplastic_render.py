@@ -1,0 +1,158 @@
+"""Mitsuba 3's `roughplastic` in the renderer, against Mitsuba 3 renders of the same files: the path
+tracer on rough plastic objects (a GGX sphere, a nonlinear Beckmann cube with a tinted coating, a
+checkerboard floor, a twosided wall) under an area light, and biased SMS on a gold mirror's
+caustic thrown onto a rough plastic floor. A rough plastic has no delta lobe, so there the floor
+is SMS's receiver for both lobes: SMS weighs its chains by the whole bsdf_eval, the coating's
+glossy reflection of the light in the mirror included, and the path tracer counts none of them."""
+
+from __future__ import annotations
+
+import time
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+from causticl.scene import load_scene
+
+from mitsuba_oracle import scene_header
+
+W, H = 32, 24
+
+PT_SCENE = scene_header(W, H, fov=55, lookat='origin="0.3, 1.2, 2.7" target="0, 0.4, 0"') + """
+    <shape type="rectangle">
+        <transform name="to_world"><scale value="3"/><rotate x="1" angle="-90"/></transform>
+        <bsdf type="roughplastic">
+            <texture type="checkerboard" name="diffuse_reflectance">
+                <rgb name="color0" value="0.7, 0.6, 0.5"/><rgb name="color1" value="0.2, 0.25, 0.3"/>
+                <transform name="to_uv"><scale value="6"/></transform>
+            </texture>
+            <float name="int_ior" value="1.6"/><float name="alpha" value="0.15"/>
+        </bsdf>
+    </shape>
+    <shape type="sphere">
+        <point name="center" x="-0.5" y="0.45" z="0"/><float name="radius" value="0.45"/>
+        <bsdf type="roughplastic">
+            <string name="distribution" value="ggx"/><float name="alpha" value="0.3"/>
+            <rgb name="diffuse_reflectance" value="0.1, 0.27, 0.36"/><float name="int_ior" value="1.9"/>
+        </bsdf>
+    </shape>
+    <shape type="cube">
+        <transform name="to_world"><scale value="0.3"/><rotate y="1" angle="35"/><translate x="0.6" y="0.3" z="-0.1"/></transform>
+        <bsdf type="roughplastic">
+            <rgb name="diffuse_reflectance" value="0.8, 0.3, 0.1"/>
+            <rgb name="specular_reflectance" value="0.9, 0.8, 0.6"/>
+            <boolean name="nonlinear" value="true"/><boolean name="sample_visible" value="false"/>
+        </bsdf>
+    </shape>
+    <shape type="rectangle">
+        <transform name="to_world"><scale value="0.5"/><rotate x="1" angle="90"/><translate x="0.3" y="2.2" z="0.6"/></transform>
+        <emitter type="area"><rgb name="radiance" value="10"/></emitter>
+    </shape>
+    <shape type="rectangle">
+        <transform name="to_world"><scale value="3"/><translate y="2" z="-1.5"/></transform>
+        <bsdf type="twosided"><bsdf type="roughplastic"><rgb name="diffuse_reflectance" value="0.5"/><float name="alpha" value="0.4"/></bsdf></bsdf>
+    </shape>
+    <emitter type="constant"><rgb name="radiance" value="0.1"/></emitter>
+</scene>
+"""
+
+# The plastic render test's mirror scene with a rough floor: the light behind and above the
+# camera faces a gold mirror that throws its image onto the floor, where the coating's glossy
+# lobe also shows the light's image in the mirror.
+SMS_SCENE = scene_header(W, H, fov=50, lookat='origin="0, 1.87, 2.34" target="0, 0.3, -0.3"') + """
+    <shape type="rectangle">
+        <transform name="to_world"><scale value="4"/><rotate x="1" angle="-90"/></transform>
+        <bsdf type="roughplastic">
+            <rgb name="diffuse_reflectance" value="{floor}"/><float name="int_ior" value="2.4"/>
+            <string name="distribution" value="ggx"/><float name="alpha" value="0.08"/>
+        </bsdf>
+        <boolean name="caustic_receiver" value="true"/>
+    </shape>
+    <shape type="rectangle">
+        <transform name="to_world"><scale x="0.5" y="0.35"/><rotate x="1" angle="6.5"/><translate y="0.8" z="-1"/></transform>
+        <bsdf type="conductor"><string name="material" value="Au"/></bsdf>
+        <boolean name="caustic_caster_single" value="true"/>
+    </shape>
+    <shape type="rectangle">
+        <transform name="to_world"><scale value="0.4"/><rotate x="1" angle="154.3"/><translate y="2" z="1.5"/></transform>
+        <emitter type="area"><rgb name="radiance" value="8"/><boolean name="caustic_emitter_single" value="true"/></emitter>
+    </shape>
+</scene>
+"""
+RUNS = 6
+
+
+def write(folder: Path, name: str, text: str) -> Path:
+    p = folder / name
+    p.write_text(text)
+    return p
+
+
+def test_roughplastic_pt_agrees_with_mitsuba(tmp_path, cl_device):
+    pytest.importorskip("mitsuba")
+    from mitsuba_oracle import agreement, render_mitsuba
+
+    from causticl.rendering.engine import render
+
+    path = write(tmp_path, "roughplastic.xml", PT_SCENE)
+    scene = load_scene(path)
+    spp = 64
+    t0 = time.perf_counter()
+    ours = [render(scene, method="pt", spp=spp, seed=500 + k, device=cl_device, progress=False).image.astype(np.float64) for k in range(8)]
+    t1 = time.perf_counter()
+    theirs = [render_mitsuba(path, spp, seed=k, width=str(W), height=str(H)) for k in range(8)]
+    t2 = time.perf_counter()
+    a = agreement(ours, theirs, block=8)
+    print(f"roughplastic pt: causticl {a['mean_a']:.5f} ({t1 - t0:.1f} s), Mitsuba {a['mean_b']:.5f} ({t2 - t1:.1f} s), "
+          f"ratio {a['mean_a'] / a['mean_b']:.4f} (se of the difference {a['mean_se'] / a['mean_b']:.4f}), max |z| {a['max_abs_z']:.2f} < {a['threshold']:.2f}")
+    assert a["mean_b"] > 0.05
+    assert a["max_abs_z"] < a["threshold"], a
+    assert abs(a["mean_a"] - a["mean_b"]) < 4.0 * a["mean_se"] + 1e-4, a
+    assert abs(a["mean_a"] / a["mean_b"] - 1.0) < 0.01, a
+
+
+def _region_ratio(ours, theirs, mask):
+    a = np.array([o.mean(axis=-1)[mask].mean() for o in ours])
+    b = np.array([t.mean(axis=-1)[mask].mean() for t in theirs])
+    se = np.hypot(a.std(ddof=1) / np.sqrt(len(a)), b.std(ddof=1) / np.sqrt(len(b)))
+    return a.mean(), b.mean(), se
+
+
+# Slow: its own SMS program builds cold, and Mitsuba needs many samples for the caustic.
+@pytest.mark.slow
+def test_sms_caustic_on_a_roughplastic_floor_agrees_with_mitsuba(tmp_path, cl_device):
+    pytest.importorskip("mitsuba")
+    from mitsuba_oracle import agreement, render_mitsuba
+
+    from causticl.rendering.engine import render
+
+    path = write(tmp_path, "mirror.xml", SMS_SCENE.format(floor="0.6, 0.5, 0.4"))
+    scene = load_scene(path)
+    t0 = time.perf_counter()
+    runs = [render(scene, method="sms", spp=32, seed=10 + k, device=cl_device, progress=False, caustics_layer=True) for k in range(RUNS)]
+    t1 = time.perf_counter()
+    theirs = [render_mitsuba(path, 1024, seed=k, width=str(W), height=str(H)) for k in range(RUNS)]
+    t2 = time.perf_counter()
+    ours = [r.image.astype(np.float64) for r in runs]
+    assert all(r.stats["nonfinite_samples"] == 0 for r in runs)
+    assert sum(r.stats["manifold"]["solutions"] for r in runs) > 5000  # SMS did solve the caustic
+
+    # Where SMS put its caustic, and where the coating alone shows the light's image in the
+    # mirror (a black base leaves only the coating: Mitsuba's render of that variant).
+    caustic = np.mean([r.caustic for r in runs], axis=0).mean(axis=-1)
+    in_caustic = caustic > 0.25 * caustic.max()
+    coat = render_mitsuba(write(tmp_path, "coat.xml", SMS_SCENE.format(floor="0")), 256, seed=99, width=str(W), height=str(H)).mean(axis=-1)
+    in_reflection = coat > 0.1 * coat.max()
+    assert in_caustic.sum() >= 10 and in_reflection.sum() >= 10
+
+    a = agreement(ours, theirs, block=4)
+    print(f"roughplastic sms: causticl {a['mean_a']:.5f} ({t1 - t0:.1f} s), Mitsuba {a['mean_b']:.5f} ({t2 - t1:.1f} s), "
+          f"ratio {a['mean_a'] / a['mean_b']:.4f} (se {a['mean_se'] / a['mean_b']:.4f}), max |z| {a['max_abs_z']:.2f} < {a['threshold']:.2f}")
+    assert a["max_abs_z"] < a["threshold"], a
+    assert abs(a["mean_a"] - a["mean_b"]) < 4.0 * a["mean_se"] + 1e-4, a
+    for name, mask in (("caustic", in_caustic), ("coating's reflection", in_reflection)):
+        mean_a, mean_b, se = _region_ratio(ours, theirs, mask)
+        print(f"  {name} ({mask.sum()} pixels): causticl {mean_a:.4f}, Mitsuba {mean_b:.4f}, ratio {mean_a / mean_b:.4f} (se {se / mean_b:.4f})")
+        assert abs(mean_a - mean_b) < 4.0 * se, (name, mean_a, mean_b, se)
+        assert abs(mean_a / mean_b - 1.0) < 0.15, (name, mean_a, mean_b)
