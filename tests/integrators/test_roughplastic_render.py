@@ -7,15 +7,10 @@ glossy reflection of the light in the mirror included, and the path tracer count
 
 from __future__ import annotations
 
-import time
-from pathlib import Path
-
-import numpy as np
 import pytest
 
-from causticl.scene import load_scene
-
-from mitsuba_oracle import scene_header
+from mitsuba_oracle import scene_header, write
+from test_plastic_render import SMS_SCENE as PLASTIC_SMS_SCENE
 
 W, H = 32, 24
 
@@ -60,99 +55,33 @@ PT_SCENE = scene_header(W, H, fov=55, lookat='origin="0.3, 1.2, 2.7" target="0, 
 # The plastic render test's mirror scene with a rough floor: the light behind and above the
 # camera faces a gold mirror that throws its image onto the floor, where the coating's glossy
 # lobe also shows the light's image in the mirror.
-SMS_SCENE = scene_header(W, H, fov=50, lookat='origin="0, 1.87, 2.34" target="0, 0.3, -0.3"') + """
-    <shape type="rectangle">
-        <transform name="to_world"><scale value="4"/><rotate x="1" angle="-90"/></transform>
-        <bsdf type="roughplastic">
+SMOOTH_FLOOR = '<bsdf type="plastic"><rgb name="diffuse_reflectance" value="{floor}"/><float name="int_ior" value="2.4"/></bsdf>'
+ROUGH_FLOOR = """<bsdf type="roughplastic">
             <rgb name="diffuse_reflectance" value="{floor}"/><float name="int_ior" value="2.4"/>
             <string name="distribution" value="ggx"/><float name="alpha" value="0.08"/>
-        </bsdf>
-        <boolean name="caustic_receiver" value="true"/>
-    </shape>
-    <shape type="rectangle">
-        <transform name="to_world"><scale x="0.5" y="0.35"/><rotate x="1" angle="6.5"/><translate y="0.8" z="-1"/></transform>
-        <bsdf type="conductor"><string name="material" value="Au"/></bsdf>
-        <boolean name="caustic_caster_single" value="true"/>
-    </shape>
-    <shape type="rectangle">
-        <transform name="to_world"><scale value="0.4"/><rotate x="1" angle="154.3"/><translate y="2" z="1.5"/></transform>
-        <emitter type="area"><rgb name="radiance" value="8"/><boolean name="caustic_emitter_single" value="true"/></emitter>
-    </shape>
-</scene>
-"""
+        </bsdf>"""
+assert SMOOTH_FLOOR in PLASTIC_SMS_SCENE
+SMS_SCENE = PLASTIC_SMS_SCENE.replace(SMOOTH_FLOOR, ROUGH_FLOOR)
 RUNS = 6
-
-
-def write(folder: Path, name: str, text: str) -> Path:
-    p = folder / name
-    p.write_text(text)
-    return p
 
 
 def test_roughplastic_pt_agrees_with_mitsuba(tmp_path, cl_device):
     pytest.importorskip("mitsuba")
-    from mitsuba_oracle import agreement, render_mitsuba
+    from mitsuba_oracle import assert_agrees, pt_agreement
 
-    from causticl.rendering.engine import render
-
-    path = write(tmp_path, "roughplastic.xml", PT_SCENE)
-    scene = load_scene(path)
-    spp = 64
-    t0 = time.perf_counter()
-    ours = [render(scene, method="pt", spp=spp, seed=500 + k, device=cl_device, progress=False).image.astype(np.float64) for k in range(8)]
-    t1 = time.perf_counter()
-    theirs = [render_mitsuba(path, spp, seed=k, width=str(W), height=str(H)) for k in range(8)]
-    t2 = time.perf_counter()
-    a = agreement(ours, theirs, block=8)
-    print(f"roughplastic pt: causticl {a['mean_a']:.5f} ({t1 - t0:.1f} s), Mitsuba {a['mean_b']:.5f} ({t2 - t1:.1f} s), "
-          f"ratio {a['mean_a'] / a['mean_b']:.4f} (se of the difference {a['mean_se'] / a['mean_b']:.4f}), max |z| {a['max_abs_z']:.2f} < {a['threshold']:.2f}")
-    assert a["mean_b"] > 0.05
-    assert a["max_abs_z"] < a["threshold"], a
-    assert abs(a["mean_a"] - a["mean_b"]) < 4.0 * a["mean_se"] + 1e-4, a
-    assert abs(a["mean_a"] / a["mean_b"] - 1.0) < 0.01, a
-
-
-def _region_ratio(ours, theirs, mask):
-    a = np.array([o.mean(axis=-1)[mask].mean() for o in ours])
-    b = np.array([t.mean(axis=-1)[mask].mean() for t in theirs])
-    se = np.hypot(a.std(ddof=1) / np.sqrt(len(a)), b.std(ddof=1) / np.sqrt(len(b)))
-    return a.mean(), b.mean(), se
+    a, _, _ = pt_agreement(write(tmp_path, "roughplastic.xml", PT_SCENE), "roughplastic pt", cl_device)
+    assert a["mean_b"] > 0.05 and a["nonfinite"] == 0
+    assert_agrees(a, 0.01)
 
 
 # Slow: its own SMS program builds cold, and Mitsuba needs many samples for the caustic.
 @pytest.mark.slow
 def test_sms_caustic_on_a_roughplastic_floor_agrees_with_mitsuba(tmp_path, cl_device):
     pytest.importorskip("mitsuba")
-    from mitsuba_oracle import agreement, render_mitsuba
+    from mitsuba_oracle import assert_agrees, sms_coating_agreement
 
-    from causticl.rendering.engine import render
-
-    path = write(tmp_path, "mirror.xml", SMS_SCENE.format(floor="0.6, 0.5, 0.4"))
-    scene = load_scene(path)
-    t0 = time.perf_counter()
-    runs = [render(scene, method="sms", spp=32, seed=10 + k, device=cl_device, progress=False, caustics_layer=True) for k in range(RUNS)]
-    t1 = time.perf_counter()
-    theirs = [render_mitsuba(path, 1024, seed=k, width=str(W), height=str(H)) for k in range(RUNS)]
-    t2 = time.perf_counter()
-    ours = [r.image.astype(np.float64) for r in runs]
-    assert all(r.stats["nonfinite_samples"] == 0 for r in runs)
-    assert sum(r.stats["manifold"]["solutions"] for r in runs) > 5000  # SMS did solve the caustic
-
-    # Where SMS put its caustic, and where the coating alone shows the light's image in the
-    # mirror (a black base leaves only the coating: Mitsuba's render of that variant).
-    caustic = np.mean([r.caustic for r in runs], axis=0).mean(axis=-1)
-    in_caustic = caustic > 0.25 * caustic.max()
-    coat = render_mitsuba(write(tmp_path, "coat.xml", SMS_SCENE.format(floor="0")), 256, seed=99, width=str(W), height=str(H)).mean(axis=-1)
-    in_reflection = coat > 0.1 * coat.max()
-    assert in_caustic.sum() >= 10 and in_reflection.sum() >= 10
-
-    a = agreement(ours, theirs, block=4)
-    print(f"roughplastic sms: causticl {a['mean_a']:.5f} ({t1 - t0:.1f} s), Mitsuba {a['mean_b']:.5f} ({t2 - t1:.1f} s), "
-          f"ratio {a['mean_a'] / a['mean_b']:.4f} (se {a['mean_se'] / a['mean_b']:.4f}), max |z| {a['max_abs_z']:.2f} < {a['threshold']:.2f}")
-    assert a["max_abs_z"] < a["threshold"], a
-    assert abs(a["mean_a"] - a["mean_b"]) < 4.0 * a["mean_se"] + 1e-4, a
-    for name, mask in (("caustic", in_caustic), ("coating's reflection", in_reflection)):
-        mean_a, mean_b, se = _region_ratio(ours, theirs, mask)
-        print(f"  {name} ({mask.sum()} pixels): causticl {mean_a:.4f}, Mitsuba {mean_b:.4f}, ratio {mean_a / mean_b:.4f} (se {se / mean_b:.4f})")
+    a, regions = sms_coating_agreement(tmp_path, SMS_SCENE, "roughplastic sms", cl_device, spp=32, mitsuba_spp=1024, runs=RUNS)
+    assert_agrees(a, 0.01)
+    for name, mean_a, mean_b, se in regions:
         assert abs(mean_a - mean_b) < 4.0 * se, (name, mean_a, mean_b, se)
-        assert abs(mean_a / mean_b - 1.0) < 0.15, (name, mean_a, mean_b)
+        assert abs(mean_a / mean_b - 1.0) < 0.05, (name, mean_a, mean_b)

@@ -7,16 +7,13 @@ allow_transmission, and then only a thin dielectric, which is the same from both
 
 from __future__ import annotations
 
-import time
-from pathlib import Path
-
 import numpy as np
 import pytest
 
 from causticl.errors import InputError
 from causticl.scene import load_scene
 
-from mitsuba_oracle import scene_header
+from mitsuba_oracle import scene_header, write
 
 W, H = 60, 16
 PANELS = {
@@ -53,48 +50,26 @@ def panel_scene(twosided: bool = True) -> str:
 """
 
 
-def write(folder: Path, name: str, text: str) -> Path:
-    p = folder / name
-    p.write_text(text)
-    return p
-
-
 def test_every_twosided_kind_seen_from_the_back_agrees_with_mitsuba(tmp_path, cl_device):
     pytest.importorskip("mitsuba")
-    from mitsuba_oracle import agreement, render_mitsuba
-
-    from causticl.rendering.engine import render
+    from mitsuba_oracle import assert_agrees, pt_agreement, region_ratio, render_mitsuba
 
     path = write(tmp_path, "twosided.xml", panel_scene())
-    scene = load_scene(path)
-    assert [m.twosided for m in scene.materials[:5]] == [True] * 5
-    spp, runs = 64, 6
-    t0 = time.perf_counter()
-    ours = [render(scene, method="pt", spp=spp, seed=300 + k, device=cl_device, progress=False).image.astype(np.float64) for k in range(runs)]
-    t1 = time.perf_counter()
-    theirs = [render_mitsuba(path, spp, seed=k, width=str(W), height=str(H)) for k in range(runs)]
-    t2 = time.perf_counter()
-    a = agreement(ours, theirs, block=4)
-    print(f"twosided pt: causticl {a['mean_a']:.5f} ({t1 - t0:.1f} s), Mitsuba {a['mean_b']:.5f} ({t2 - t1:.1f} s), "
-          f"ratio {a['mean_a'] / a['mean_b']:.4f} (se {a['mean_se'] / a['mean_b']:.4f}), max |z| {a['max_abs_z']:.2f} < {a['threshold']:.2f}")
-    assert a["max_abs_z"] < a["threshold"], a
-    assert abs(a["mean_a"] - a["mean_b"]) < 4.0 * a["mean_se"] + 1e-4, a
-    # Each panel fills the middle of its fifth of the image; the rows above the floor's horizon.
-    one_sided = render_mitsuba(write(tmp_path, "onesided.xml", panel_scene(twosided=False)), spp, seed=0, width=str(W), height=str(H))
+    assert [m.twosided for m in load_scene(path).materials[:5]] == [True] * 5
+    a, ours, theirs = pt_agreement(path, "twosided pt", cl_device, runs=6, seed=300, block=4)
+    assert a["nonfinite"] == 0
+    assert_agrees(a, 0.01)
+    # Each panel fills the middle of its fifth of the image, in the rows above the floor's horizon.
+    one_sided = render_mitsuba(write(tmp_path, "onesided.xml", panel_scene(twosided=False)), 64, seed=0, width=str(W), height=str(H))
     for i, kind in enumerate(PANELS):
-        cols = slice(i * W // 5 + 3, (i + 1) * W // 5 - 3)
-        mean_a = np.array([o[3:11, cols].mean() for o in ours])
-        mean_b = np.array([t[3:11, cols].mean() for t in theirs])
-        se = np.hypot(mean_a.std(ddof=1), mean_b.std(ddof=1)) / np.sqrt(runs)
-        dark = one_sided[3:11, cols].mean()
-        print(f"  {kind}: causticl {mean_a.mean():.4f}, Mitsuba {mean_b.mean():.4f}, ratio {mean_a.mean() / mean_b.mean():.4f} "
-              f"(se {se / mean_b.mean():.4f}); one-sided {dark:.4f}")
-        assert mean_b.mean() > 2.0 * dark, kind  # the panel's back is lit only through twosided
-        assert abs(mean_a.mean() - mean_b.mean()) < 4.0 * se + 1e-4, kind
-        assert abs(mean_a.mean() / mean_b.mean() - 1.0) < 0.03, kind
-
-
-TRANSMISSIVE = '<bsdf type="{kind}"/>'
+        mask = np.zeros((H, W), bool)
+        mask[3:11, i * W // 5 + 3:(i + 1) * W // 5 - 3] = True
+        mean_a, mean_b, se = region_ratio(ours, theirs, mask)
+        dark = one_sided.mean(axis=-1)[mask].mean()
+        print(f"  {kind}: causticl {mean_a:.4f}, Mitsuba {mean_b:.4f}, ratio {mean_a / mean_b:.4f} (se {se / mean_b:.4f}); one-sided {dark:.4f}")
+        assert mean_b > 2.0 * dark, kind  # the panel's back is lit only through twosided
+        assert abs(mean_a - mean_b) < 4.0 * se + 1e-4, kind
+        assert abs(mean_a / mean_b - 1.0) < 0.03, kind
 
 
 @pytest.mark.parametrize("kind", ["dielectric", "roughdielectric", "thindielectric"])

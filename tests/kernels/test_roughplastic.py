@@ -6,6 +6,7 @@ against quadrature). The table is also checked against the smooth interface it t
 
 from __future__ import annotations
 
+import functools
 import math
 import types
 from dataclasses import dataclass, replace
@@ -15,13 +16,11 @@ import pytest
 from test_bsdf import (  # noqa: F401  (bk is a fixture)
     DIFFUSE,
     GLOSSY,
-    MI_TYPE_TO_FLAGS,
     ORACLE_ATOL,
     ORACLE_RTOL,
     SAMPLE_RTOL,
     SAMPLE_WO_ATOL,
     R,
-    Samples,
     _hemisphere_quadrature,
     bk,
     direction,
@@ -29,6 +28,7 @@ from test_bsdf import (  # noqa: F401  (bk is a fixture)
     seed_for,
     uniform_sphere,
 )
+from test_plastic import _mi_si, mitsuba_bsdf, mitsuba_eval_pdf, mitsuba_sample
 
 from causticl.opencl import constants
 from causticl.scene import ior, model
@@ -39,7 +39,6 @@ mi.set_variant("scalar_rgb")
 
 pytestmark = pytest.mark.filterwarnings("ignore::pyopencl.RepeatedKernelRetrieval")
 
-CHECKER_UV = (0.25, 0.25)  # where Mitsuba's checkerboard is colour0
 RES = constants.MAT_TABLE_RES
 
 
@@ -99,6 +98,7 @@ class RoughPlastic:
         return rec, tables
 
     def mitsuba_dict(self, **override) -> dict:
+        """Mitsuba's dictionary (test_plastic's oracle helpers load it); `override` replaces entries."""
         rgb = lambda v: {"type": "rgb", "value": list(v)}  # noqa: E731
         d: dict = {"type": "roughplastic", "distribution": self.distribution, "alpha": self.alpha,
                    "sample_visible": self.visible, "nonlinear": self.nonlinear}
@@ -128,44 +128,10 @@ SPECS = [
     RoughPlastic("ggx", 0.25, checker=True, specular=(0.7, 0.8, 0.9)),
 ]
 
-_MI_CACHE: dict = {}
-
-
-def mitsuba_bsdf(spec: RoughPlastic, **override):
-    key = (spec, repr(sorted(override.items())))
-    if key not in _MI_CACHE:
-        _MI_CACHE[key] = mi.load_dict(spec.mitsuba_dict(**override))
-    return _MI_CACHE[key]
-
-
-def _mi_si(wi):
-    si = mi.SurfaceInteraction3f()
-    si.n = mi.Normal3f(0.0, 0.0, 1.0)
-    si.sh_frame = mi.Frame3f(mi.Vector3f(0.0, 0.0, 1.0))
-    si.uv = mi.Point2f(*CHECKER_UV)
-    si.wi = mi.Vector3f(*map(float, wi))
-    return si
-
-
-def mitsuba_eval_pdf(spec, wi, wo):
-    bsdf, ctx = mitsuba_bsdf(spec), mi.BSDFContext()
-    ev, pdf = np.zeros((len(wo), 3)), np.zeros(len(wo))
-    for i in range(len(wo)):
-        si, w = _mi_si(wi[i]), mi.Vector3f(*map(float, wo[i]))
-        ev[i] = bsdf.eval(ctx, si, w)
-        pdf[i] = bsdf.pdf(ctx, si, w)
-    return ev, pdf
-
-
-def mitsuba_sample(spec, wi, rnd) -> Samples:
-    bsdf, ctx = mitsuba_bsdf(spec), mi.BSDFContext()
-    n = len(wi)
-    s = Samples(np.zeros((n, 3)), np.zeros(n), np.zeros((n, 3)), np.zeros(n), np.zeros(n, np.int32))
-    for i in range(n):
-        bs, w = bsdf.sample(ctx, _mi_si(wi[i]), float(rnd[i, 0]), mi.Point2f(float(rnd[i, 1]), float(rnd[i, 2])))
-        s.wo[i], s.pdf[i], s.weight[i], s.eta[i] = bs.wo, bs.pdf, w, bs.eta
-        s.flags[i] = MI_TYPE_TO_FLAGS.get(int(bs.sampled_type), 0) if np.any(np.asarray(w) != 0) else 0
-    return s
+@functools.lru_cache(maxsize=None)
+def _mitsuba_variant(spec: RoughPlastic, nonlinear: bool, diffuse: float):
+    """Mitsuba's plugin for `spec` with a grey base and the nonlinear flag given."""
+    return mi.load_dict(spec.mitsuba_dict(nonlinear=nonlinear, diffuse_reflectance={"type": "rgb", "value": diffuse}))
 
 
 def mitsuba_table(spec: RoughPlastic) -> tuple[np.ndarray, float]:
@@ -179,7 +145,7 @@ def mitsuba_table(spec: RoughPlastic) -> tuple[np.ndarray, float]:
     mu = np.maximum(microfacet_tables.TABLE_MIN_COS, np.linspace(0.0, 1.0, RES))
     vals = {}
     for nonlinear in (False, True):
-        bsdf = mitsuba_bsdf(spec, nonlinear=nonlinear, diffuse_reflectance={"type": "rgb", "value": d})
+        bsdf = _mitsuba_variant(spec, nonlinear, d)
         si = _mi_si([0.0, 0.0, 1.0])
         vals[nonlinear] = np.array([bsdf.eval(ctx, si, mi.Vector3f(float(np.sqrt(1 - m * m)), 0.0, float(m)))[0] for m in mu]) / mu
     ratio = vals[False][-1] / vals[True][-1]  # (1 - d R) / (1 - R)
