@@ -23,11 +23,13 @@
 
 #include "bsdf/warp.h"
 
-// The interface's transmittance at incidence cos_theta in (0, 1], by linear interpolation of the table.
+// The interface's transmittance at incidence cos_theta in (0, 1], by linear interpolation of the
+// table (callers pass only positive cosines).
 inline float roughplastic_transmittance(BSDFTables tables, const Material* mat, float cos_theta) {
     __global const float* t = tables + mat->table;
     float x = cos_theta * (float)(MAT_TABLE_RES - 1);
-    int i = min((int)x, MAT_TABLE_RES - 2);
+    int i = (int)x;
+    if (i > MAT_TABLE_RES - 2) i = MAT_TABLE_RES - 2;  // cos = 1 interpolates the last interval
     float f = x - (float)i;
     return t[i] + f * (t[i + 1] - t[i]);
 }
@@ -74,24 +76,19 @@ inline BSDFSample roughplastic_sample(const Material* mat, BSDFTables tables, ve
     BSDFSample bs = bsdf_no_sample();
     if (!(wi.z > 0.0f)) return bs;
     float t_i = roughplastic_transmittance(tables, mat, wi.z);
-    vec3 wo;
-    int lobe;
-    // `<` as in Mitsuba, so that the same u_lobe picks the same lobe.
-    if (u_lobe < roughplastic_prob_glossy(mat, t_i)) {
-        float pdf_m;
-        vec3 m = mf_sample(mf_from_material(mat), wi, u, &pdf_m);
-        wo = m * (2.0f * v3_dot(wi, m)) - wi;
-        lobe = BSDF_GLOSSY;
-    } else {
-        wo = warp_cosine_hemisphere(u);
-        lobe = BSDF_DIFFUSE;
-    }
+    // `<` as in Mitsuba, so that the same u_lobe picks the same lobe. Both directions are drawn
+    // and one selected: Intel's CPU compiler, vectorizing a branch around the microfacet sampler,
+    // took one work-item's choice for all eight of its SIMD lanes.
+    bool glossy = u_lobe < roughplastic_prob_glossy(mat, t_i);
+    float pdf_m;
+    vec3 m = mf_sample(mf_from_material(mat), wi, u, &pdf_m);
+    vec3 wo = glossy ? m * (2.0f * v3_dot(wi, m)) - wi : warp_cosine_hemisphere(u);
     float pdf = roughplastic_pdf(mat, tables, wi, wo);
     if (!(pdf > 0.0f)) return bs;
     bs.wo = wo;
     bs.weight = roughplastic_eval(mat, tables, base, wi, wo) * (1.0f / pdf);
     bs.pdf = pdf;
-    bs.flags = BSDF_REFLECTION | lobe;
+    bs.flags = BSDF_REFLECTION | (glossy ? BSDF_GLOSSY : BSDF_DIFFUSE);
     return bs;
 }
 
