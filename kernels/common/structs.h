@@ -66,6 +66,12 @@ typedef struct {
 #define MAT_GGX 2              // microfacet distribution: GGX if set, else Beckmann
 #define MAT_SAMPLE_VISIBLE 4   // sample visible normals
 #define MAT_NONLINEAR 8        // (rough)plastic: Mitsuba's `nonlinear` (the colour shift of inter-reflection)
+// Mitsuba 3's bumpmap options (scene/bumpmap.h): flip_invalid_normals, use_shadowing_function, and
+// twosided(bumpmap(...)), where the back side mirrors the directions before the bump frame is built
+// (MAT_TWOSIDED then stays clear: that flag is the twosided inside the frame, bumpmap(twosided(...)))
+#define MAT_BUMP_FLIP 16
+#define MAT_BUMP_SHADOWING 32
+#define MAT_BUMP_TWOSIDED 64
 // Entries of a rough plastic's transmittance table in the BSDF table buffer (Mitsuba 3's resolution)
 #define MAT_TABLE_RES 64
 
@@ -83,7 +89,7 @@ typedef struct {
     float alpha_u;
     float alpha_v;
     int table;         // roughplastic: first entry of its transmittance table in the BSDF tables, else -1
-    float pad1;
+    int bump;          // bumpmap: index into TextureInfo of its height (scale x luminance in x), else -1
 } Material;
 
 // ---- texture kinds ----

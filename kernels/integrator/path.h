@@ -146,6 +146,10 @@ SIMD_SAFE_INLINE PathResult trace_path(const SceneData* sc, vec3 o, vec3 d, Rng*
         }
 #endif
         Frame f = shading_frame(sc, m, &sh);
+#ifdef HAS_BUMPMAP
+        vec3 bump_n0 = v3(0.0f, 0.0f, 1.0f);
+        if (m->bump >= 0) f = bump_frame(&sc->tex, m, &sh, -d, &bump_n0);
+#endif
         vec3 wi = frame_to_local(f, -d);
         vec3 base = material_base_color(sc, m, sh.uv);
         if (!bsdf_is_delta(m)) {
@@ -153,6 +157,9 @@ SIMD_SAFE_INLINE PathResult trace_path(const SceneData* sc, vec3 o, vec3 d, Rng*
             if (ls.pdf > 0.0f) {
                 vec3 wo = frame_to_local(f, ls.wi);
                 vec3 fv = bsdf_eval(m, SCENE_BSDF_TABLES(sc), base, wi, wo);
+#ifdef HAS_BUMPMAP
+                if (m->bump >= 0) fv *= bump_weight(m, bump_n0, wo);
+#endif
                 bool nee_covered = false;
 #ifdef SMS
                 bool nee_transmits = v3_dot(sh.ng, -d) * v3_dot(sh.ng, ls.wi) < 0.0f;
@@ -178,6 +185,9 @@ SIMD_SAFE_INLINE PathResult trace_path(const SceneData* sc, vec3 o, vec3 d, Rng*
             sms_depth = -1;
             if ((shp->flags & SHAPE_RECEIVER) && !bsdf_is_delta(m) && req_used < SMS_REQUESTS_PER_SAMPLE) {
                 write_sms_request(ctx, req_used, &sh, f, -d, beta, base, shp->material, depth);
+#ifdef HAS_BUMPMAP
+                ctx->req[req_used].n0 = v4_from3(frame_to_world(f, bump_n0), 0.0f);
+#endif
                 req_used += 1;
                 sms_depth = depth;
                 sms_chain = true;
@@ -186,6 +196,9 @@ SIMD_SAFE_INLINE PathResult trace_path(const SceneData* sc, vec3 o, vec3 d, Rng*
 #endif
         float u_lobe = rng_next(rng);
         BSDFSample bs = bsdf_sample(m, SCENE_BSDF_TABLES(sc), base, wi, u_lobe, rng_next2(rng));
+#ifdef HAS_BUMPMAP
+        if (m->bump >= 0) bs.weight *= bump_weight(m, bump_n0, bs.wo);
+#endif
         if (bs.flags == 0 || !(v3_max_comp(bs.weight) > 0.0f)) break;
         vec3 wo_world = frame_to_world(f, bs.wo);
         // Shading normals (interpolated or mapped) can send a sample to the wrong side of the

@@ -16,6 +16,7 @@ typedef struct {
     float4 wi;     // unit direction toward the previous path vertex
     float4 beta;   // path throughput up to this vertex
     float4 base;   // the receiver's base colour (texture already evaluated)
+    float4 n0;     // with HAS_BUMPMAP: the normal a bump map tilted (scene/bumpmap.h), world space
     int prim;
     int material;  // -1: empty slot
     int depth;     // path vertex index of the shading point

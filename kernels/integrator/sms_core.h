@@ -10,6 +10,9 @@
 typedef struct {
     vec3 x0, ng0, wi0_local, base, beta;
     Frame frame0;
+#ifdef HAS_BUMPMAP
+    vec3 n0_local;  // a bump map's untilted normal in frame0 (scene/bumpmap.h)
+#endif
     int prim0, material0, depth0;
 } Receiver;
 
@@ -21,6 +24,9 @@ inline Receiver receiver_from_request(__global const SMSRequest* rq) {
     r.frame0.s = v3_from4(rq->ss);
     r.frame0.t = v3_cross(r.frame0.n, r.frame0.s);
     r.wi0_local = frame_to_local(r.frame0, v3_from4(rq->wi));
+#ifdef HAS_BUMPMAP
+    r.n0_local = frame_to_local(r.frame0, v3_from4(rq->n0));
+#endif
     r.base = v3_from4(rq->base);
     r.beta = v3_from4(rq->beta);
     r.prim0 = rq->prim;
@@ -430,7 +436,11 @@ SIMD_SAFE_INLINE vec3 sms_contribution(const SceneData* sc, const Receiver* rc, 
     }
     vec3 d1 = v3_normalize(RS(r3_to_f3)(ch->v[0].p) - rc->x0);
     Material m0 = sc->materials[rc->material0];
-    vec3 f0 = bsdf_eval(&m0, SCENE_BSDF_TABLES(sc), rc->base, rc->wi0_local, frame_to_local(rc->frame0, d1));
+    vec3 lo = frame_to_local(rc->frame0, d1);
+    vec3 f0 = bsdf_eval(&m0, SCENE_BSDF_TABLES(sc), rc->base, rc->wi0_local, lo);
+#ifdef HAS_BUMPMAP
+    if (m0.bump >= 0) f0 *= bump_weight(&m0, rc->n0_local, lo);
+#endif
     vec3 unit = f0 * chain_throughput(sc, ch, rc->x0, lp->p, co) * radiance;
     if (*clamped) *removed = unit * ((g_full - g) * lp->weight);
     return unit * (g * lp->weight);

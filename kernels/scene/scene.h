@@ -13,6 +13,9 @@
 #ifdef HAS_NORMALMAP
 #include "scene/normalmap.h"
 #endif
+#ifdef HAS_BUMPMAP
+#include "scene/bumpmap.h"
+#endif
 #include "bsdf/bsdf.h"
 
 typedef struct {
@@ -124,7 +127,8 @@ inline vec3 material_base_color(const SceneData* sc, const Material* m, float2 u
 }
 
 // Shading frame at a hit: the (possibly interpolated) normal, or the normal-mapped frame built on
-// it (full resolution: shading never uses the smoothed levels of the two-stage walk).
+// it (full resolution: shading never uses the smoothed levels of the two-stage walk). A bump
+// map's frame depends on wi as well: scene/bumpmap.h, which the integrators call beside this.
 inline Frame shading_frame(const SceneData* sc, const Material* m, const SurfaceHit* sh) {
 #ifdef HAS_NORMALMAP
     if (m->normalmap >= 0) {

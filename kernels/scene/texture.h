@@ -1,4 +1,5 @@
-// Diffuse reflectance textures: bitmaps (bilinear, repeat), checkerboard and procedural tiles.
+// Diffuse reflectance textures: bitmaps (bilinear, repeat), checkerboard and procedural tiles;
+// with HAS_BUMPMAP also a bitmap's uv gradient, the height of a bump map.
 #pragma once
 #include "common/math.h"
 #include "common/structs.h"
@@ -51,4 +52,27 @@ inline vec3 tex_eval(const TextureData* td, int tex, float2 uv_in) {
     }
     }
 }
+
+#ifdef HAS_BUMPMAP
+// Gradient along (u, v) of a bitmap's channel x, Mitsuba 3's bitmap eval_1_grad: the derivative
+// of the bilinear interpolant (zero for nearest lookups), brought back through to_uv. Mitsuba
+// applies to_uv's transpose before the resolution; the chain rule would scale first. The two
+// agree unless to_uv mixes u and v on a map that is not square, and Mitsuba is the model.
+inline float2 tex_grad_x(const TextureData* td, int tex, float2 uv_in) {
+    __global const TextureInfo* ti = &td->infos[tex];
+    if (ti->nearest) return (float2)(0.0f, 0.0f);
+    float2 uv = (float2)(ti->uv_row0.x * uv_in.x + ti->uv_row0.y * uv_in.y + ti->uv_row0.z,
+                         ti->uv_row1.x * uv_in.x + ti->uv_row1.y * uv_in.y + ti->uv_row1.z);
+    float x = uv.x * (float)ti->width - 0.5f;
+    float y = uv.y * (float)ti->height - 0.5f;
+    float fx = m_floor(x), fy = m_floor(y);
+    int ix = (int)fx, iy = (int)fy;
+    float wx = x - fx, wy = y - fy;
+    float f00 = tex_texel(td, ti, ix, iy).x, f10 = tex_texel(td, ti, ix + 1, iy).x;
+    float f01 = tex_texel(td, ti, ix, iy + 1).x, f11 = tex_texel(td, ti, ix + 1, iy + 1).x;
+    float dx = (1.0f - wy) * (f10 - f00) + wy * (f11 - f01);
+    float dy = (1.0f - wx) * (f01 - f00) + wx * (f11 - f10);
+    return (float2)((ti->uv_row0.x * dx + ti->uv_row1.x * dy) * (float)ti->width, (ti->uv_row0.y * dx + ti->uv_row1.y * dy) * (float)ti->height);
+}
+#endif
 #endif

@@ -23,6 +23,15 @@ def write(folder: Path, name: str, text: str) -> Path:
     return p
 
 
+def one_line_error(path: Path) -> str:
+    """The message of the InputError that loading `path` raises, checked to be one line."""
+    with pytest.raises(InputError) as err:
+        load_scene(path)
+    msg = str(err.value)
+    assert "\n" not in msg, msg
+    return msg
+
+
 def scene_xml(*bsdfs: str, shape_extra: str = "") -> str:
     shapes = "".join(
         f'<shape type="sphere"><point name="center" x="{2 * i}" y="0" z="0"/>{b}{shape_extra}</shape>\n' for i, b in enumerate(bsdfs)

@@ -10,7 +10,7 @@ from pathlib import Path
 
 import numpy as np
 import pytest
-from test_plastic_plugin import scene_xml, write
+from test_plastic_plugin import one_line_error, scene_xml, write
 
 from causticl.errors import InputError
 from causticl.scene import load_scene
@@ -120,11 +120,8 @@ def test_a_roughplastic_caster_is_a_one_line_error(tmp_path, tag):
     ('<bsdf type="roughplastic">\n<texture type="checkerboard" name="alpha"/></bsdf>', 3, "roughness texture"),
 ])
 def test_roughplastic_errors_name_the_line_and_property(tmp_path, bsdf, line, needle):
-    path = write(tmp_path, "e.xml", scene_xml(bsdf))
-    with pytest.raises(InputError) as err:
-        load_scene(path)
-    msg = str(err.value)
-    assert "\n" not in msg and needle in msg and f"e.xml:{line}:" in msg, msg
+    msg = one_line_error(write(tmp_path, "e.xml", scene_xml(bsdf)))
+    assert needle in msg and f"e.xml:{line}:" in msg, msg
 
 
 def test_toml_and_python_get_the_same_errors(tmp_path):

@@ -61,7 +61,7 @@ METHOD_SWITCHES = {"pt": {}, "sms": {}, "sms-unbiased": {"SMS_UNBIASED": 1}, "mn
 ALL_CONTENT = {
     "HAS_TRIANGLES", "HAS_RECTANGLE", "HAS_DISK", "HAS_SPHERE", "HAS_CYLINDER", "HAS_DIFFUSE", "HAS_CONDUCTOR",
     "HAS_ROUGHCONDUCTOR", "HAS_DIELECTRIC", "HAS_ROUGHDIELECTRIC", "HAS_PLASTIC", "HAS_THINDIELECTRIC", "HAS_ROUGHPLASTIC", "HAS_TEXTURES",
-    "HAS_NORMALMAP", "HAS_AREA_LIGHT", "HAS_POINT_LIGHT", "HAS_SPOT_LIGHT", "HAS_DIRECTIONAL_LIGHT", "HAS_ENV_LIGHT",
+    "HAS_NORMALMAP", "HAS_BUMPMAP", "HAS_AREA_LIGHT", "HAS_POINT_LIGHT", "HAS_SPOT_LIGHT", "HAS_DIRECTIONAL_LIGHT", "HAS_ENV_LIGHT",
 }
 
 
@@ -107,6 +107,8 @@ MARKERS = [
     (any_of("HAS_ROUGHCONDUCTOR", "HAS_ROUGHDIELECTRIC", "HAS_ROUGHPLASTIC"), r"\bmf_\w+\s*\(|\bMicrofacet\b"),
     (any_of("HAS_TEXTURES"), r"\btex_eval\b|\bTextureData\b|\btex_infos\b"),
     (any_of("HAS_NORMALMAP"), r"\bnm_\w+"),
+    # Mitsuba's bumpmap: the height's gradient, the tilted frame and its weight
+    (any_of("HAS_BUMPMAP"), r"\btex_grad_x\b|\bbump_(frame|weight)\b"),
     (any_of("HAS_AREA_LIGHT"), r"\barea_light_pdf\b|case LIGHT_AREA\b"),
     (any_of("HAS_POINT_LIGHT"), r"case LIGHT_POINT\b|kind == LIGHT_POINT\b"),
     (any_of("HAS_SPOT_LIGHT"), r"\bspot_falloff\b|case LIGHT_SPOT\b|kind == LIGHT_SPOT\b"),

@@ -13,7 +13,7 @@ from causticl.opencl.program import LOCAL_SIZE
 
 structs.register(
     "SMSRequest",
-    [("float4", n) for n in ("p", "ng", "ns", "ss", "wi", "beta", "base")]
+    [("float4", n) for n in ("p", "ng", "ns", "ss", "wi", "beta", "base", "n0")]
     + [("int", n) for n in ("prim", "material", "depth", "sample", "pixel", "slot", "pad0", "pad1")],
     "integrator/sms.h",
 )

@@ -36,6 +36,9 @@ MAT_TWOSIDED = 1
 MAT_GGX = 2
 MAT_SAMPLE_VISIBLE = 4
 MAT_NONLINEAR = 8
+MAT_BUMP_FLIP = 16
+MAT_BUMP_SHADOWING = 32
+MAT_BUMP_TWOSIDED = 64
 # Entries of a rough plastic's external-transmittance table (Material.table, bsdf/roughplastic.h):
 # Mitsuba 3's resolution, so that both interpolate the same nodes.
 MAT_TABLE_RES = 64

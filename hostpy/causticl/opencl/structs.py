@@ -60,8 +60,7 @@ FIELDS: dict[str, list[tuple[str, str]]] = {
     "Material": _f4("color", "color2", "eta", "k")
     + _i("kind", "flags", "texture", "normalmap")
     + _f("alpha_u", "alpha_v")
-    + _i("table")
-    + _f("pad1"),
+    + _i("table", "bump"),
     "TextureInfo": _f4("color0", "color1", "uv_row0", "uv_row1")
     + _i("kind", "width", "height", "offset")
     + _f("tiles", "grout")

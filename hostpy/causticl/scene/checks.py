@@ -20,6 +20,7 @@ import numpy as np
 from causticl.errors import InputError
 from causticl.scene import model
 from causticl.scene.context import LoadContext, gray_texture, role_flags  # noqa: F401  (the loaders' names)
+from causticl.scene.material_rules import _NOT_CASTERS, bumpmap_problem, caster_refusal, roughplastic_problem
 
 # The limits, also under this module's name: the loaders and the layers above import them from here.
 from causticl.scene.limits import (  # noqa: F401
@@ -415,6 +416,19 @@ def _check_normalmap(where: str, label: str, nm) -> None:
         _array(where, f"{label} data", nm.data, (-1, -1, 3))
 
 
+def _check_bumpmap(where: str, label: str, b) -> None:
+    if not isinstance(b, model.BumpMap):
+        raise _bad(where, label, b, "a causticl.scene.model.BumpMap or None")
+    _check_texture(where, f"{label} texture", b.texture)
+    if b.texture.kind != "bitmap":
+        raise InputError(f"{where}: {label} texture is {b.texture.kind}: a bump map's height must be a bitmap (Mitsuba 3 has the uv gradient of bitmaps only)")
+    _real(where, f"{label} scale", b.scale, math.isfinite, "a finite number")
+    for name in ("flip_invalid_normals", "use_shadowing_function", "inside_twosided"):
+        _flag(where, f"{label} {name}", getattr(b, name), optional=False)
+    if not isinstance(b.source, str):
+        raise _bad(where, f"{label} source", b.source, "a string")
+
+
 def check_material_fields(m, where: str, label: str) -> None:
     if not isinstance(m, model.Material):
         raise _bad(where, label, m, "a causticl.scene.model.Material")
@@ -437,18 +451,11 @@ def check_material_fields(m, where: str, label: str) -> None:
         raise InputError(one_line(f"{where}: {label} {problem[1]}"))
     if m.normalmap is not None:
         _check_normalmap(where, f"{label} normalmap", m.normalmap)
-
-
-def roughplastic_problem(m) -> tuple[str, str] | None:
-    """(field, why) where a rough plastic breaks Mitsuba 3's rules for it: its roughness is
-    isotropic and its coating must change the index (the loaders give the field's line)."""
-    if m.kind != "roughplastic":
-        return None
-    if m.alpha_u != m.alpha_v:
-        return "alpha_u", f"alpha_u {m.alpha_u:g} and alpha_v {m.alpha_v:g} differ: a rough plastic's roughness is isotropic (give alpha)"
-    if m.int_ior == m.ext_ior:
-        return "int_ior", f"int_ior and ext_ior are both {m.int_ior:g}: a rough plastic's coating must change the index"
-    return None
+    if m.bumpmap is not None:
+        _check_bumpmap(where, f"{label} bumpmap", m.bumpmap)
+    problem = bumpmap_problem(m)
+    if problem:
+        raise InputError(one_line(f"{where}: {label} {problem[1]}"))
 
 
 def _check_mesh(where: str, label: str, s) -> None:
@@ -493,25 +500,14 @@ def check_shape_fields(scene: model.Scene, i: int, s, where: str) -> None:
         _check_mesh(where, label, s)
 
 
-# A manifold walk solves through a surface that reflects or refracts all the light smoothly, so
-# that the chain's directions are the surface's to choose. Plastic, smooth or rough, reflects
-# part of the light and scatters the rest; a thin dielectric reflects part and lets the rest through unbent, so it
-# focuses nothing and SMS treats it as an obstacle (the path tracer carries the light through it).
-_NOT_CASTERS = {
-    "plastic": "which SMS cannot walk through (it is a receiver: drop the tag or give the shape a conductor or dielectric)",
-    "roughplastic": "which SMS cannot walk through (it is a receiver: drop the tag or give the shape a conductor or dielectric)",
-    "thindielectric": ("which lets light through without bending it, so no manifold walk solves through it (the path tracer "
-                       "carries the light it passes: drop the tag, or model the glass as a closed dielectric shape)"),
-}
-
-
 def _check_caster_roles(scene: model.Scene, s, where: str, label: str) -> None:
-    kind = scene.materials[s.material].kind
-    if kind not in _NOT_CASTERS:
+    mat = scene.materials[s.material]
+    kind = mat.kind
+    if kind not in _NOT_CASTERS and mat.bumpmap is None:
         return
     for name, tag in (("caster_multi", "caustic_caster_multi"), ("caster", "caustic_caster_single"), ("bouncer", "caustic_bouncer")):
         if getattr(s, name):
-            raise InputError(one_line(f"{where}: {label} is tagged {tag}, but its material is {kind}, {_NOT_CASTERS[kind]}"))
+            raise InputError(one_line(f"{where}: {label} is tagged {tag}, but its material is {caster_refusal(mat)}"))
 
 
 def check_emitter_fields(scene: model.Scene, i: int, e, where: str) -> None:

@@ -160,6 +160,8 @@ def _material_text(mat: model.Material) -> str:
         s = "twosided " + s
     if mat.normalmap is not None:
         s += " + normal map"
+    if mat.bumpmap is not None:
+        s += " + bump map"
     return s
 
 

@@ -64,6 +64,26 @@ class NormalMap:
 
 
 @dataclass
+class BumpMap:
+    """Mitsuba 3's bumpmap adapter around a material: the shading frame tilted by the uv
+    gradient of `texture`'s luminance (a bitmap) times `scale` (kernels/scene/bumpmap.h).
+
+    flip_invalid_normals and use_shadowing_function are Mitsuba's options of those names.
+    inside_twosided: the file nests the bump map inside twosided (twosided(bumpmap(...))), whose
+    back side mirrors the directions before the frame is built; otherwise a twosided material is
+    bumpmap(twosided(...)), flipped inside the tilted frame. `source` (file:line) names the plugin
+    in messages.
+    """
+
+    texture: Texture = field(default_factory=lambda: Texture(kind="bitmap"))
+    scale: float = 1.0
+    flip_invalid_normals: bool = True
+    use_shadowing_function: bool = True
+    inside_twosided: bool = False
+    source: str = ""
+
+
+@dataclass
 class Material:
     """kind: diffuse | conductor | roughconductor | dielectric | roughdielectric | plastic |
     roughplastic | thindielectric.
@@ -97,6 +117,7 @@ class Material:
     twosided: bool = False
     nonlinear: bool = False  # (rough)plastic: the colour shift of the light inter-reflected under the coating
     normalmap: NormalMap | None = None
+    bumpmap: BumpMap | None = None
 
     @property
     def has_base_color(self) -> bool:
@@ -132,8 +153,10 @@ class Material:
         """Smooth or near-smooth reflector/refractor: what specular manifold sampling walks on.
         Plastic is not: its delta lobe is a partial reflection beside a diffuse one. Nor is a
         thin dielectric: it reflects part of the light and lets the rest through unbent, so it
-        focuses nothing."""
-        return self.is_dielectric or self.is_conductor
+        focuses nothing. Nor is a bump-mapped surface: its normal follows the gradient of a
+        bilinear height map, which jumps at every texel edge, and the walk has no derivatives of
+        it (the path tracer carries the light it focuses)."""
+        return (self.is_dielectric or self.is_conductor) and self.bumpmap is None
 
     @property
     def eta_rel(self) -> float:

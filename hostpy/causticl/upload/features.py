@@ -86,6 +86,10 @@ def derive_features(
             d["HAS_TEXTURES"] = 1
         if m.normalmap is not None:
             d["HAS_NORMALMAP"] = 1
+        if m.bumpmap is not None:
+            # The height map lives in the texture buffers.
+            d["HAS_BUMPMAP"] = 1
+            d["HAS_TEXTURES"] = 1
     for e in scene.emitters:
         d[_LIGHT_SWITCH[e.kind]] = 1
     if caustics_layer:

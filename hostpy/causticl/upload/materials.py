@@ -15,6 +15,9 @@ from causticl.errors import InputError
 from causticl.imageio import read_image
 from causticl.opencl import structs
 from causticl.opencl.constants import (
+    MAT_BUMP_FLIP,
+    MAT_BUMP_SHADOWING,
+    MAT_BUMP_TWOSIDED,
     MAT_GGX,
     MAT_KIND,
     MAT_NONLINEAR,
@@ -41,9 +44,10 @@ def srgb_decode(x: np.ndarray) -> np.ndarray:
     return np.where(x <= 0.04045, x / 12.92, ((x + 0.055) / 1.055) ** 2.4)
 
 
-def bitmap_texels(t) -> np.ndarray:
+def bitmap_texels(t, reflectance: bool = True) -> np.ndarray:
     """(H, W, 3) linear float32 texels of a bitmap texture: its `data`, else its file (sRGB
-    decoded unless raw), read here, once per upload."""
+    decoded unless raw), read here, once per upload. A reflectance must lie within 0..1; other
+    values (a bump map's heights) need only be finite."""
     if t.data is not None:
         return np.asarray(t.data, dtype=np.float32)
     if not t.filename:
@@ -51,9 +55,19 @@ def bitmap_texels(t) -> np.ndarray:
     rgb = read_image(t.filename).astype(np.float64)
     if not t.raw:
         rgb = srgb_decode(rgb)
-    if not np.all((rgb >= 0.0) & (rgb <= 1.0)):  # NaN included
+    if reflectance and not np.all((rgb >= 0.0) & (rgb <= 1.0)):  # NaN included
         raise InputError(f"texture {t.filename}: a reflectance texture's values must lie within 0..1 (found {np.nanmin(rgb):g}..{np.nanmax(rgb):g} or non-finite values)")
+    if not np.all(np.isfinite(rgb)):
+        raise InputError(f"texture {t.filename}: a bump map's height has non-finite values")
     return rgb.astype(np.float32)
+
+
+def height_texels(b) -> np.ndarray:
+    """(H, W) float32 heights of a bump map (scene.model.BumpMap): its scale times the
+    luminance of its bitmap, which is what Mitsuba 3's bitmap eval_1_grad differentiates (for a
+    one-channel image, whose three channels the reader repeats, that is the channel itself)."""
+    rgb = bitmap_texels(b.texture, reflectance=False).astype(np.float64)
+    return (b.scale * (rgb[..., :3] @ LUMINANCE)).astype(np.float32)
 
 
 @dataclass
@@ -62,6 +76,7 @@ class TexturePack:
     texels: np.ndarray
     index: dict[int, int] = field(default_factory=dict)  # material -> its TextureInfo
     mean: dict[int, float] = field(default_factory=dict)  # material -> Mitsuba's Texture::mean()
+    bump: dict[int, int] = field(default_factory=dict)  # material -> its bump map's height TextureInfo
 
 
 def texture_mean(t: Texture, texels: np.ndarray | None = None) -> float:
@@ -115,33 +130,55 @@ def bsdf_tables(scene: Scene) -> tuple[np.ndarray, dict[int, int]]:
     return values, index
 
 
+def _texture_record(t: Texture) -> np.ndarray:
+    rec = structs.zeros("TextureInfo", 1)[0]
+    rec["kind"] = TEX_KIND[t.kind]
+    rec["color0"], rec["color1"] = _f4(t.color0), _f4(t.color1)
+    uvm = np.asarray(t.uv_transform, dtype=np.float64)
+    rec["uv_row0"], rec["uv_row1"] = _f4(uvm[0]), _f4(uvm[1])
+    rec["tiles"], rec["grout"] = t.tiles, t.grout
+    rec["nearest"] = 1 if t.filter == "nearest" else 0
+    return rec
+
+
 def texture_arrays(scene: Scene) -> TexturePack:
+    """The base-colour textures, then the heights of the bump maps (kernels/scene/texture.h:
+    tex_eval reads the former, tex_grad_x channel x of the latter)."""
     infos, texels = [], []
     pack = TexturePack(np.zeros(0), np.zeros(0))
     offset = 0
+
+    def add_bitmap(rec, px: np.ndarray) -> None:
+        nonlocal offset
+        h, w = px.shape[:2]
+        rec["width"], rec["height"], rec["offset"] = w, h, offset
+        texels.append(px.reshape(h * w, 4))
+        offset += h * w
+
     for mi, mat in enumerate(scene.materials):
         t = mat.reflectance
         if not mat.has_base_color or t.kind == "constant":
             continue
-        rec = structs.zeros("TextureInfo", 1)[0]
-        rec["kind"] = TEX_KIND[t.kind]
-        rec["color0"], rec["color1"] = _f4(t.color0), _f4(t.color1)
-        uvm = np.asarray(t.uv_transform, dtype=np.float64)
-        rec["uv_row0"], rec["uv_row1"] = _f4(uvm[0]), _f4(uvm[1])
-        rec["tiles"], rec["grout"] = t.tiles, t.grout
-        rec["nearest"] = 1 if t.filter == "nearest" else 0
+        rec = _texture_record(t)
         data = None
         if t.kind == "bitmap":
             data = bitmap_texels(t)
-            h, w = data.shape[:2]
-            px = np.zeros((h * w, 4), np.float32)
-            px[:, :3] = data.reshape(h * w, -1)[:, :3]
-            rec["width"], rec["height"], rec["offset"] = w, h, offset
-            texels.append(px)
-            offset += h * w
+            px = np.zeros(data.shape[:2] + (4,), np.float32)
+            px[..., :3] = data[..., :3]
+            add_bitmap(rec, px)
         if mat.is_plastic:
             pack.mean[mi] = texture_mean(t, data)
         pack.index[mi] = len(infos)
+        infos.append(rec)
+    for mi, mat in enumerate(scene.materials):
+        if mat.bumpmap is None:
+            continue
+        rec = _texture_record(mat.bumpmap.texture)
+        hgt = height_texels(mat.bumpmap)
+        px = np.zeros(hgt.shape + (4,), np.float32)
+        px[..., 0] = hgt
+        add_bitmap(rec, px)
+        pack.bump[mi] = len(infos)
         infos.append(rec)
     pack.infos = np.array(infos, dtype=structs.DTYPES["TextureInfo"])
     pack.texels = np.concatenate(texels) if texels else np.zeros((1, 4), np.float32)
@@ -165,6 +202,14 @@ def material_array(scene: Scene, textures: TexturePack | None, nm_index: dict[in
             flags |= MAT_SAMPLE_VISIBLE
         if m.is_plastic and m.nonlinear:
             flags |= MAT_NONLINEAR
+        b = m.bumpmap
+        r["bump"] = textures.bump.get(i, -1) if textures is not None else -1
+        if b is not None:
+            flags |= (MAT_BUMP_FLIP if b.flip_invalid_normals else 0) | (MAT_BUMP_SHADOWING if b.use_shadowing_function else 0)
+            if m.twosided and b.inside_twosided:
+                # twosided(bumpmap(...)): the bump frame mirrors the back side (scene/bumpmap.h);
+                # no twosided flip inside the frame.
+                flags = (flags & ~MAT_TWOSIDED) | MAT_BUMP_TWOSIDED
         r["flags"] = flags
         r["texture"] = tex_index.get(i, -1)
         r["normalmap"] = nm_index.get(i, -1)

@@ -444,6 +444,16 @@ class Props:
                 out.append((n, line))
         return out
 
+    def objects(self, tag: str) -> list[tuple[Node, int]]:
+        """Every nested plugin of one tag, named or not, in file order: what a Mitsuba plugin
+        that looks at its objects whatever their names (bumpmap) receives."""
+        out = self.children(tag)
+        for p in self.props.values():
+            if p.kind == "plugin" and (p.node.tag == tag or (tag == "texture" and p.node.tag in ("spectrum", "rgb"))):
+                p.used = True
+                out.append((p.node, p.line))
+        return sorted(out, key=lambda nl: nl[1])
+
     def one_child(self, tag: str, required: bool = False) -> tuple[Node, int] | None:
         found = self.children(tag)
         if len(found) > 1:

@@ -23,6 +23,7 @@ from causticl.scene.checks import (
     MAX_FILM_SIDE,
     TYPE_WORDS,
     LoadContext,
+    bumpmap_problem,
     check_crop,
     check_film,
     convert,
@@ -212,9 +213,30 @@ class _TomlLoader:
         nm = t.table("normalmap")
         if nm is not None:
             mat.normalmap = self._normalmap(nm)
+        bump = t.table("bumpmap")
+        if bump is not None:
+            mat.bumpmap = self._bumpmap(bump)
+        problem = bumpmap_problem(mat)
+        if problem:
+            raise t.err(problem[0] if problem[0] != "normalmap" else "bumpmap", problem[1])
         t.finish()
         self.material_index[name] = len(self.scene.materials)
         self.scene.materials.append(mat)
+
+    def _bumpmap(self, t: Table) -> model.BumpMap | None:
+        """Mitsuba 3's bumpmap: `texture` a bitmap table (its luminance is the height), `scale`,
+        flip_invalid_normals, use_shadowing_function, and inside_twosided for Mitsuba's
+        twosided(bumpmap(...)) nesting. None when the height's file is missing and textures.missing
+        is gray (a flat height)."""
+        v = t.raw("texture")
+        if not isinstance(v, dict) or v.get("kind") != "bitmap":
+            raise t.err("texture", "expected a bitmap texture table (kind = \"bitmap\"): a bump map's height must be a bitmap")
+        height = self._texture(t, "texture", None)
+        bump = model.BumpMap(texture=height, scale=t.number("scale", 1.0), flip_invalid_normals=t.boolean("flip_invalid_normals", True),
+                             use_shadowing_function=t.boolean("use_shadowing_function", True), inside_twosided=t.boolean("inside_twosided", False),
+                             source=f"{self.ctx.file} {t.path}")
+        t.finish()
+        return bump if height.kind == "bitmap" else None
 
     def _normalmap(self, t: Table) -> model.NormalMap:
         nm = model.NormalMap(tiles=t.number("tiles", 1.0, positive=True), use_slopes=t.boolean("use_slopes", True))
@@ -312,7 +334,7 @@ class _TomlLoader:
         if kind is None:
             raise t.err("kind", f"missing (one of {', '.join(SHAPE_KINDS)})")
         index = len(self.scene.shapes)
-        s = model.Shape(kind=kind, name=t.string("name", f"{kind}_{index}"), source=f"{self.ctx.file}: {t.path}")
+        s = model.Shape(kind=kind, name=t.string("name", f"{kind}_{index}"), source=f"{self.ctx.file} {t.path}")
         m = transform_of(t, "transform")
         to_world = np.eye(4) if m is None else m
         s.flip_normals = t.boolean("flip_normals", False)

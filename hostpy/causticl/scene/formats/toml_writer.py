@@ -155,6 +155,15 @@ def _material_lines(mat: model.Material, name: str, base: Path | None) -> list[s
                 f"distribution = {_value(mat.distribution)}", f"sample_visible = {_value(mat.sample_visible)}"]
     if mat.normalmap is not None:
         out.append(f"normalmap = {_value(_normalmap_dict(mat.normalmap, name, base))}")
+    if mat.bumpmap is not None:
+        b = mat.bumpmap
+        try:
+            height = _texture_dict(b.texture, base)
+        except ValueError as e:
+            raise ValueError(f"material '{name}': bump map: {e}") from None
+        d = dict(texture=height, scale=b.scale, flip_invalid_normals=b.flip_invalid_normals,
+                 use_shadowing_function=b.use_shadowing_function, inside_twosided=b.inside_twosided)
+        out.append(f"bumpmap = {_value(d)}")
     out.append("")
     return out
 
