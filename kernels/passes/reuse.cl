@@ -6,10 +6,11 @@
 // pixel's anchor (the shading point of its centre sample at that depth) to their vertices agree.
 // Records of the previous frame, when given, are solved again at the pixel's anchor and the
 // solutions they reach merged in the same way (temporal reuse).
-// Phase 2 (reuse_pass): each SMS request gathers the records of its pixel's reuse range (an
-// aligned size x size block), de-duplicates them against its own shading point, and starts one
-// second-stage walk from each: as many Bernoulli trials as there are distinct records, none where
-// the range has none. The distinct solutions are summed (paper eq. 2).
+// Phase 2 (reuse_pass): each SMS request gathers the records of its pixel's reuse range (a
+// size x size block, shifted by half a block on odd samples: reuse_range), de-duplicates them
+// against its own shading point, and starts one second-stage walk from each: as many Bernoulli
+// trials as there are distinct records, none where the range has none. The distinct solutions
+// are summed (paper eq. 2).
 #include "integrator/sms_core.h"
 
 // Records a pixel may collect in phase 1 (the host packs them into the frame's pool).
@@ -19,8 +20,11 @@
 // must differ from that salt: equal, they cancelled, and record j drew the numbers of the path
 // tracer's sample j of the same pixel.
 #define TEMPORAL_RNG_SALT 0xbb67ae85u
-// Distinct starts one request gathers from its range in phase 2.
-#define REUSE_MAX_STARTS 64
+// Starts one request walks in phase 2: its pixel's records (at most the host's
+// MAX_REUSE_RECORDS, 128, which tests/integrators/test_kernel_constants.py checks) and at least
+// REUSE_RANGE_STARTS distinct ones of the other pixels of its range.
+#define REUSE_RANGE_STARTS 64
+#define REUSE_MAX_STARTS (128 + REUSE_RANGE_STARTS)
 // Distinct casters one request draws offset normals for.
 #define REUSE_OFFSETS 8
 // Request depths a pixel keeps an anchor for (one per SMS request of a sample).
@@ -35,6 +39,8 @@ inline int rec_shape(float4 r) { return (int)(as_uint(r.w) & 0xffffu); }
 inline int rec_depth(float4 r) { return (int)((as_uint(r.w) >> 16) & 0xffu); }
 inline int rec_k(float4 r) { return (int)((as_uint(r.w) >> 24) & 7u); }
 inline int rec_age(float4 r) { return (int)(as_uint(r.w) >> 27); }
+// The bits two records of one solution share: shape, depth and chain length (not the age).
+#define REC_IDENTITY_BITS 0x07ffffffu
 
 inline bool same_record(float4 a, float4 b, vec3 anchor, float threshold) {
     if (rec_shape(a) != rec_shape(b) || rec_depth(a) != rec_depth(b) || rec_k(a) != rec_k(b)) return false;
@@ -51,6 +57,35 @@ inline bool record_list_add(float4* list, int* n, int cap, float4 r, vec3 anchor
     if (*n == cap) return false;
     list[(*n)++] = r;
     return true;
+}
+
+// Phase 2 holds a start as the unit direction from the shading point to its record's vertex,
+// with the record's bits in w.
+inline float4 start_from(float4 rec, vec3 x0) { return v4_from3(v3_normalize(v3_from4(rec) - x0), rec.w); }
+
+// Adds record `rec`, seen from x0, to the starts unless one of them is the same record.
+inline void start_list_add(float4* starts, int* n, float4 rec, vec3 x0, float threshold) {
+    vec3 p = v3_from4(rec);
+    vec3 d = v3_normalize(p - x0);
+    // Records hold float32 positions: their resolution angle is float's (sms_core.h).
+    float res = resolution_angle(x0, p, FLT_EPSILON);
+    uint key = as_uint(rec.w) & REC_IDENTITY_BITS;
+    for (int j = 0; j < *n; ++j)
+        if ((as_uint(starts[j].w) & REC_IDENTITY_BITS) == key && same_solution(d, 0, v3_from4(starts[j]), 0, threshold, res)) return;
+    starts[(*n)++] = v4_from3(d, rec.w);
+}
+
+// The reuse range of pixel (px, py) at sample `sample`: [x, z) x [y, w). Ranges are the aligned
+// size x size blocks of the pixel's region (an aligned region x region block, which every tile
+// of the frame holds whole), on odd samples shifted by half a block and cut at the region's
+// edges. A range never leaves the region, so no launch reads the records of another tile, and
+// the image does not depend on how the frame is cut into tiles or shared among devices.
+inline int4 reuse_range(int px, int py, int sample, int size, int region, int w, int h) {
+    int shift = (sample & 1) ? size / 2 : 0;
+    int rx0 = px / region * region, ry0 = py / region * region;
+    int bx = rx0 + (px - rx0 + shift) / size * size - shift;
+    int by = ry0 + (py - ry0 + shift) / size * size - shift;
+    return (int4)(max(bx, rx0), max(by, ry0), min(min(bx + size, rx0 + region), w), min(min(by + size, ry0 + region), h));
 }
 
 inline Rng request_rng(__global const SMSRequest* rq, uint seed) {
@@ -161,7 +196,7 @@ __kernel void reuse_record(SCENE_ARGS, __global const SMSRequest* requests, int 
 // (progressive reuse). A solution that an own record leads to is walked first, so it is never
 // fresh: own starts come first in the list.
 __kernel void reuse_pass(SCENE_ARGS, __global const SMSRequest* requests, int slots, __global const SMSConfig* cfg, __global const float4* pool,
-                         __global const int* offsets, __global const int* counts, int reuse_size, float dedup_threshold, float explore_rate,
+                         __global const int* offsets, __global const int* counts, int reuse_size, int reuse_region, float dedup_threshold, float explore_rate,
                          int record_fresh, __global float4* fresh_out, __global int* fresh_counts, __global float4* out_rgb, __global int* out_nonfinite,
                          PASS_CAUSTIC_ARG PASS_CLAMPED_ARG PASS_CASCADE_ARG __global int* sms_stats, int4 tile, uint seed) {
     int gid = get_global_id(0);
@@ -177,8 +212,6 @@ __kernel void reuse_pass(SCENE_ARGS, __global const SMSRequest* requests, int sl
     int w = sc.cam->width, h = sc.cam->height;
     int pixel = tile_pixel(gid, tile, w);
     int px = pixel % w, py = pixel / w;
-    int bx = px / reuse_size * reuse_size, by = py / reuse_size * reuse_size;
-    int ex = min(bx + reuse_size, w), ey = min(by + reuse_size, h);
     bool progressive = record_fresh != 0;
     // The solutions this launch found that the pixel's records did not lead to, as records.
     float4 fresh[REUSE_SCRATCH];
@@ -194,23 +227,27 @@ __kernel void reuse_pass(SCENE_ARGS, __global const SMSRequest* requests, int sl
         // then this launch's fresh ones), then the range's, distinct as seen from this shading
         // point. Own records are not de-duplicated: two distinct solutions closer than the
         // threshold would merge into one start, the other would be found fresh at every sample
-        // and fill the pixel's records with copies of itself.
+        // and fill the pixel's records with copies of itself. A start is held as the direction
+        // from this shading point to its record's vertex: each record is normalised once.
         float4 starts[REUSE_MAX_STARTS];
         int nstart = 0;
         int off = offsets[pixel];
         for (int j = 0; j < counts[pixel] && nstart < REUSE_MAX_STARTS; ++j)
-            if (rec_depth(pool[off + j]) == rc.depth0) starts[nstart++] = pool[off + j];
+            if (rec_depth(pool[off + j]) == rc.depth0) starts[nstart++] = start_from(pool[off + j], rc.x0);
         for (int j = 0; j < nfresh && nstart < REUSE_MAX_STARTS; ++j)
-            if (rec_depth(fresh[j]) == rc.depth0) starts[nstart++] = fresh[j];
+            if (rec_depth(fresh[j]) == rc.depth0) starts[nstart++] = start_from(fresh[j], rc.x0);
         int nown = nstart;
-        for (int qy = by; qy < ey; ++qy)
-            for (int qx = bx; qx < ex; ++qx) {
+        // The range's grid moves by half a range on odd samples (reuse_range), so that records
+        // cross the ranges' borders and spread through the region as the samples go on.
+        int4 range = reuse_range(px, py, rq->sample, reuse_size, reuse_region, w, h);
+        for (int qy = range.y; qy < range.w; ++qy)
+            for (int qx = range.x; qx < range.z; ++qx) {
                 int q = qy * w + qx;
                 if (q == pixel) continue;
                 int qoff = offsets[q];
-                for (int j = 0; j < counts[q]; ++j) {
+                for (int j = 0; j < counts[q] && nstart < REUSE_MAX_STARTS; ++j) {
                     float4 rec = pool[qoff + j];
-                    if (rec_depth(rec) == rc.depth0) record_list_add(starts, &nstart, REUSE_MAX_STARTS, rec, rc.x0, dedup_threshold);
+                    if (rec_depth(rec) == rc.depth0) start_list_add(starts, &nstart, rec, rc.x0, dedup_threshold);
                 }
             }
         stat_add(st, SMS_STAT_REUSE_REQUESTS, 1);
@@ -252,7 +289,7 @@ __kernel void reuse_pass(SCENE_ARGS, __global const SMSRequest* requests, int sl
             CasterOffset co = offsets_drawn[o];
             RS(Chain) ch;
             bool seed_ok;
-            vec3 d0 = recorded ? v3_normalize(v3_from4(starts[j]) - rc.x0) : trial_direction(&sc, &rc, c, lp.p, false, &rng);
+            vec3 d0 = recorded ? v3_from4(starts[j]) : trial_direction(&sc, &rc, c, lp.p, false, &rng);
             int walks0 = st[SMS_STAT_WALKS], it0 = st[SMS_STAT_ITERATIONS];
             int e = sms_walk_from(&sc, &rc, d0, c, co.m, lp.p, recorded ? &wc : &explore, !recorded, &rng, &ch, st, &seed_ok);
             if (!recorded) {

@@ -14,6 +14,7 @@ from kernel_harness import run
 from causticl.integrators import reuse, sms
 from causticl.opencl import program
 from causticl.scene import load_scene
+from causticl.scene.limits import MAX_REUSE_RECORDS
 from causticl.upload import scenegpu
 from causticl.upload.features import derive_features
 
@@ -42,6 +43,8 @@ def host_constants() -> dict[str, int]:
         "SMS_STAT_FAILURE0": sms.FAILURE0,
         "WALK_NUM_CAUSES": len(sms.CAUSES),
         "REUSE_SCRATCH": reuse.REUSE_SCRATCH,
+        # A request's starts hold all of its pixel's records beside its range's.
+        "REUSE_MAX_STARTS - REUSE_RANGE_STARTS": MAX_REUSE_RECORDS,
         "(int)sizeof(float4)": reuse.RECORD_BYTES,  # a record is a float4 (kernels/passes/reuse.cl)
     }
     out.update({STAT_MACROS[k]: v for k, v in sms.STAT.items()})

@@ -33,8 +33,9 @@ def reference() -> float:
 def test_progressive_reuse_deficit_shrinks_with_samples(reference):
     share = {spp: _caustic_energy("reuse", spp, seed=3) / reference for spp in (8, 64)}
     fixed = _caustic_energy("reuse", 64, seed=3, **{"reuse.progressive": False}) / reference
-    # Measured (reuse.explore_rate 0.25): fixed records 0.89-0.90 of the reference at 32 and 64
-    # spp alike; progressive 0.90 at 8 spp, 0.94 at 64 (0.92 and 0.955 at explore_rate 1).
+    # Measured (reuse.explore_rate 0.25, 128 records, moving ranges): fixed records 0.91 of the
+    # reference at 64 spp; progressive 0.92 at 8 spp, 0.963 at 64, 0.980 at 256 (biased SMS with
+    # 16 trials, whose pixels here find most solutions, 0.981 at 256).
     assert fixed < 0.93
     assert share[64] > fixed + 0.025
     assert 1.0 - share[64] < 0.8 * (1.0 - share[8])

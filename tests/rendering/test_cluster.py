@@ -51,14 +51,16 @@ def test_without_dask_the_error_names_the_extra(monkeypatch, capsys):
     assert err == ['causticl: error: --workers needs the cluster extra: pip install "causticl[cluster]"']
 
 
-def test_tile_sets_cover_the_frame_once_on_reuse_ranges():
-    sc = _scene("moving-light", 40, 24)  # reuse ranges of 4 pixels
+def test_tile_sets_cover_the_frame_once_on_reuse_regions():
+    sc = _scene("moving-light", 136, 72)  # reuse ranges of 4 pixels, regions of 32
+    region = 32  # 8 ranges a side (REUSE_REGION_RANGES)
+    assert sc.reuse.size == 4 and sc.reuse.region == region
     tiles = cluster.cluster_tiles(sc, 2)
     assert len(tiles) >= cluster.TASKS_PER_WORKER * 2
-    owner = np.zeros((24, 40), int)
+    owner = np.zeros((72, 136), int)
     for t in tiles:
         owner[t.y : t.y + t.h, t.x : t.x + t.w] += 1
-        assert t.x % 4 == 0 and t.y % 4 == 0
+        assert t.x % region == 0 and t.y % region == 0
     assert np.all(owner == 1)
     sets = cluster.tile_sets(tiles, 5)
     assert len(sets) == 5 and sum(sets, []) == tiles

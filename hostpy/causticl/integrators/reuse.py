@@ -142,7 +142,7 @@ class ReuseIntegrator(SMSIntegrator):
         ]
 
     def tile_align(self) -> int:
-        return int(self.scene.reuse.size)
+        return self.scene.reuse.region
 
     def prime_tile(self, tile) -> None:
         # Phase 1 over one pixel, then phase 2 on its records; the frame's own phase 1 follows
@@ -249,7 +249,7 @@ class ReuseIntegrator(SMSIntegrator):
         rp = self.scene.reuse
         explore = float(rp.explore_rate) if self.progressive else 0.0
         args = [self.requests, np.int32(spp * SMS_REQUESTS_PER_SAMPLE), self.config, self.pool, self.offsets, self.counts]
-        args += [np.int32(rp.size), np.float32(rp.dedup_threshold), np.float32(explore), np.int32(1 if self.progressive else 0)]
+        args += [np.int32(rp.size), np.int32(rp.region), np.float32(rp.dedup_threshold), np.float32(explore), np.int32(1 if self.progressive else 0)]
         args += [self.scratch, self.scratch_counts, self.out_rgb, self.out_nonfinite]
         if self.caustics:
             args.append(self.out_caustic)

@@ -131,10 +131,10 @@ def worker_count(client) -> int:
 
 # ---- stills ----
 def cluster_tiles(scene, workers: int) -> list:
-    """The frame's Morton tiles (sides a multiple of the reuse range), halved while there are
-    fewer than TASKS_PER_WORKER per worker, down to the reuse range itself."""
+    """The frame's Morton tiles (sides a multiple of the reuse region), halved while there are
+    fewer than TASKS_PER_WORKER per worker, down to the reuse region itself."""
 
-    side, align = tile_size(scene), int(scene.reuse.size)
+    side, align = tile_size(scene), scene.reuse.region
     tiles = morton_tiles(scene.width, scene.height, side)
     while len(tiles) < TASKS_PER_WORKER * workers and side // 2 >= align and (side // 2) % align == 0:
         side //= 2

@@ -28,7 +28,8 @@ TILE_SIZE = 64
 
 
 def tile_size(scene) -> int:
-    s = int(scene.reuse.size)
+    """TILE_SIZE rounded to whole reuse regions, which no tile may cut."""
+    s = scene.reuse.region
     return max(TILE_SIZE // s, 1) * s
 
 

@@ -34,9 +34,9 @@ MAX_NEWTON_ITERATIONS = 1000
 MAX_PHASE1_SPP = 1024
 # Reuse range side in pixels (the paper: 2..8); every pixel gathers size^2 pixels' records.
 MAX_REUSE_SIZE = 64
-# Records one pixel of method reuse keeps: a phase-2 request walks at most 64 distinct starts
-# (kernels/passes/reuse.cl, REUSE_MAX_STARTS), which a 2x2 range of 64-record pixels already fills.
-MAX_REUSE_RECORDS = 64
+# Records one pixel of method reuse keeps: a phase-2 request walks at most 192 starts
+# (kernels/passes/reuse.cl, REUSE_MAX_STARTS), its own records and at least 64 of its range's.
+MAX_REUSE_RECORDS = 128
 # Emitted radiance, intensity or irradiance above this is refused: the paper's lights are 1e5,
 # and float32 path weights (emission x BSDF x geometry / density) need the remaining headroom.
 MAX_EMISSION = 1e20

@@ -270,6 +270,13 @@ class SMSParams:
 CLAMPED_METHODS = ("sms", "reuse", "mnee")
 
 
+# Reuse ranges move by half a range on odd samples, within aligned regions of this many ranges a
+# side that every tile holds whole: records spread across the ranges' borders, and the image does
+# not depend on the tiling. 8 lets plane's records reach 16 pixels; a region of the whole image
+# finds 1 % more of its energy at 16 spp and nothing more by 256.
+REUSE_REGION_RANGES = 8
+
+
 @dataclass
 class ReuseParams:
     phase1_spp: int = 2
@@ -293,8 +300,15 @@ class ReuseParams:
     # Fresh biased-SMS trials per caster and phase-2 request, in expectation (a fraction is a
     # Bernoulli trial): what finds the solutions no record of the range leads to yet.
     explore_rate: float = 0.25
-    # Records one pixel keeps (its share of the record pool).
-    max_records: int = 32
+    # Records one pixel keeps (its share of the record pool). A pixel of plane at 64x36 sees
+    # about a hundred solutions across its footprint: at 32 records, 256 spp found 0.83 of the
+    # energy of biased SMS with 1024 trials; at 128, 0.94 (0.99 with ranges that move).
+    max_records: int = 128
+
+    @property
+    def region(self) -> int:
+        """Side in pixels of the aligned regions that reuse ranges never leave."""
+        return int(self.size) * REUSE_REGION_RANGES
 
 
 @dataclass
