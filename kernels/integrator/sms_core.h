@@ -283,7 +283,12 @@ SIMD_SAFE_INLINE int sms_walk_from(const SceneData* sc, const Receiver* rc, vec3
 // Glossy casters (Zeltner et al. 2020): one microfacet normal per SMS call and caster, drawn from
 // D(m) cos(theta_m) in the caster's shading frame, is the target of every walk on that caster
 // (the offset manifold walk); the contribution is the full BSDF times the solid-angle-to-half-
-// vector Jacobian, divided by that density. Smooth casters walk on m = n with weight 1.
+// vector Jacobian, divided by that density. Smooth casters walk on m = n with weight 1. Only
+// rough conductors and dielectrics cast (a rough plastic's microfacets are no caster's).
+#if defined(HAS_ROUGHCONDUCTOR) || defined(HAS_ROUGHDIELECTRIC)
+#define SMS_GLOSSY_CASTERS 1
+#endif
+
 typedef struct {
     vec3 m;       // local offset normal
     float pdf;    // D(m) cos(theta_m); 1 for smooth casters
@@ -296,7 +301,7 @@ inline CasterOffset caster_offset(const SceneData* sc, int caster, Rng* rng) {
     co.pdf = 1.0f;
     co.rough = false;
     float2 u = rng_next2(rng);
-#ifdef HAS_MICROFACET
+#ifdef SMS_GLOSSY_CASTERS
     Material mat = sc->materials[sc->surf.shapes[caster].material];
     if (mat.kind == MAT_ROUGHCONDUCTOR || mat.kind == MAT_ROUGHDIELECTRIC) {
         Microfacet d = mf_from_material(&mat);
@@ -309,7 +314,7 @@ inline CasterOffset caster_offset(const SceneData* sc, int caster, Rng* rng) {
     return co;
 }
 
-#ifdef HAS_MICROFACET
+#ifdef SMS_GLOSSY_CASTERS
 // The first vertex of a glossy chain: f cos(theta_o) times d(omega_o)/d(m), over the density of m.
 inline vec3 glossy_vertex_weight(const SceneData* sc, const RS(MVertex)* v, vec3 wi, vec3 wo, const CasterOffset* co) {
     Frame f;
@@ -318,7 +323,7 @@ inline vec3 glossy_vertex_weight(const SceneData* sc, const RS(MVertex)* v, vec3
     f.n = RS(r3_to_f3)(v->n);
     Material mat = sc->materials[v->material];
     vec3 li = frame_to_local(f, wi), lo = frame_to_local(f, wo);
-    vec3 fv = bsdf_eval(&mat, v3s(1.0f), li, lo);
+    vec3 fv = bsdf_eval(&mat, SCENE_BSDF_TABLES(sc), v3s(1.0f), li, lo);
     vec3 h = frame_to_world(f, co->m);
     float jac;
     if (v->eta == RL(1.0)) {
@@ -343,7 +348,7 @@ SIMD_SAFE_INLINE vec3 chain_throughput(const SceneData* sc, const RS(Chain)* ch,
         vec3 p = RS(r3_to_f3)(v->p), n = RS(r3_to_f3)(v->n);
         vec3 xp = i == 0 ? x0 : RS(r3_to_f3)(ch->v[i - 1].p);
         vec3 wi = v3_normalize(xp - p);
-#ifdef HAS_MICROFACET
+#ifdef SMS_GLOSSY_CASTERS
         if (i == 0 && co->rough) {
 #if MAX_CHAIN > 1
             vec3 xn = ch->k == 1 ? xl : RS(r3_to_f3)(ch->v[1].p);
@@ -425,7 +430,7 @@ SIMD_SAFE_INLINE vec3 sms_contribution(const SceneData* sc, const Receiver* rc, 
     }
     vec3 d1 = v3_normalize(RS(r3_to_f3)(ch->v[0].p) - rc->x0);
     Material m0 = sc->materials[rc->material0];
-    vec3 f0 = bsdf_eval(&m0, rc->base, rc->wi0_local, frame_to_local(rc->frame0, d1));
+    vec3 f0 = bsdf_eval(&m0, SCENE_BSDF_TABLES(sc), rc->base, rc->wi0_local, frame_to_local(rc->frame0, d1));
     vec3 unit = f0 * chain_throughput(sc, ch, rc->x0, lp->p, co) * radiance;
     if (*clamped) *removed = unit * ((g_full - g) * lp->weight);
     return unit * (g * lp->weight);
