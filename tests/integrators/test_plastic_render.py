@@ -15,7 +15,7 @@ import pytest
 
 from causticl.scene import load_scene
 
-from mitsuba_oracle import scene_header
+from mitsuba_oracle import region_means, scene_header
 
 W, H = 32, 24
 
@@ -107,13 +107,6 @@ def test_plastic_pt_agrees_with_mitsuba(tmp_path, cl_device):
     assert abs(a["mean_a"] / a["mean_b"] - 1.0) < 0.02, a
 
 
-def _region_ratio(ours, theirs, mask):
-    a = np.array([o.mean(axis=-1)[mask].mean() for o in ours])
-    b = np.array([t.mean(axis=-1)[mask].mean() for t in theirs])
-    se = np.hypot(a.std(ddof=1) / np.sqrt(len(a)), b.std(ddof=1) / np.sqrt(len(b)))
-    return a.mean(), b.mean(), se
-
-
 # Slow: its own SMS program builds cold in CI (the default suite's 15-minute budget).
 @pytest.mark.slow
 def test_sms_caustic_on_a_plastic_floor_agrees_with_mitsuba(tmp_path, cl_device):
@@ -147,7 +140,7 @@ def test_sms_caustic_on_a_plastic_floor_agrees_with_mitsuba(tmp_path, cl_device)
     assert a["max_abs_z"] < a["threshold"], a
     assert abs(a["mean_a"] - a["mean_b"]) < 4.0 * a["mean_se"] + 1e-4, a
     for name, mask in (("caustic", in_caustic), ("coating's reflection", in_reflection)):
-        mean_a, mean_b, se = _region_ratio(ours, theirs, mask)
+        mean_a, mean_b, se = region_means(ours, theirs, mask)
         print(f"  {name} ({mask.sum()} pixels): causticl {mean_a:.4f}, Mitsuba {mean_b:.4f}, ratio {mean_a / mean_b:.4f} (se {se / mean_b:.4f})")
         assert abs(mean_a - mean_b) < 4.0 * se, (name, mean_a, mean_b, se)
         assert abs(mean_a / mean_b - 1.0) < 0.15, (name, mean_a, mean_b)

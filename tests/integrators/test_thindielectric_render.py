@@ -22,7 +22,7 @@ import pytest
 
 from causticl.scene import load_scene
 
-from mitsuba_oracle import scene_header
+from mitsuba_oracle import region_means, scene_header
 
 W, H = 32, 24
 
@@ -126,13 +126,6 @@ def test_thindielectric_pt_agrees_with_mitsuba(tmp_path, cl_device):
     assert abs(a["mean_a"] / a["mean_b"] - 1.0) < 0.02, a
 
 
-def _region(ours, theirs, mask):
-    a = np.array([o.mean(axis=-1)[mask].mean() for o in ours])
-    b = np.array([t.mean(axis=-1)[mask].mean() for t in theirs])
-    se = np.hypot(a.std(ddof=1) / np.sqrt(len(a)), b.std(ddof=1) / np.sqrt(len(b)))
-    return a.mean(), b.mean(), se
-
-
 # Slow: its own SMS program builds cold in CI (the default suite's 15-minute budget).
 @pytest.mark.slow
 def test_sms_caustic_through_thin_panes_agrees_with_mitsuba(tmp_path, cl_device):
@@ -179,7 +172,7 @@ def test_sms_caustic_through_thin_panes_agrees_with_mitsuba(tmp_path, cl_device)
     assert a["max_abs_z"] < a["threshold"], a
     assert abs(a["mean_a"] - a["mean_b"]) < 4.0 * a["mean_se"] + 1e-4, a
     for name, mask in halves.items():
-        mean_a, mean_b, se = _region(ours, theirs, mask)
+        mean_a, mean_b, se = region_means(ours, theirs, mask)
         print(f"  caustic {name} ({mask.sum()} pixels, {pt_share[name]:.0%} of it through the pane): causticl {mean_a:.4f}, "
               f"Mitsuba {mean_b:.4f}, ratio {mean_a / mean_b:.4f} (se {se / mean_b:.4f})")
         assert abs(mean_a - mean_b) < 4.0 * se, (name, mean_a, mean_b, se)

@@ -4,6 +4,8 @@ implementations are causticl.commands.report's (the references' validation ladde
 
 from __future__ import annotations
 
+import numpy as np
+
 from causticl.commands.report import agreement, block_means  # noqa: F401  (re-exported for the tests)
 from causticl.commands.report import mitsuba_scene_text as mitsuba_xml_text  # noqa: F401
 from causticl.commands.report import render_mitsuba as _render_mitsuba
@@ -36,3 +38,12 @@ def scene_header(width: int, height: int, fov: float, lookat: str) -> str:
         </film>
     </sensor>
 """
+
+
+def region_means(ours: list, theirs: list, mask) -> tuple[float, float, float]:
+    """The mean over the pixels of `mask` (all channels) of two sets of independent renders: both
+    means and the standard error of their difference, from the spread of the runs."""
+    a = np.array([o.mean(axis=-1)[mask].mean() for o in ours])
+    b = np.array([t.mean(axis=-1)[mask].mean() for t in theirs])
+    se = np.hypot(a.std(ddof=1) / np.sqrt(len(a)), b.std(ddof=1) / np.sqrt(len(b)))
+    return a.mean(), b.mean(), se

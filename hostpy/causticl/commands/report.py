@@ -235,5 +235,15 @@ def render_mitsuba(path, spp: int, seed: int, width: int, height: int) -> np.nda
     import mitsuba as mi
 
     mi.set_variant("scalar_rgb")
-    scene = mi.load_string(mitsuba_scene_text(path), spp=str(spp), **mitsuba_size_params(path, width, height))
+    # The scene's own files (meshes, images) are named relative to its folder, which load_string
+    # does not know: it is searched first while this scene loads.
+    resolver = mi.file_resolver()
+    saved = [resolver[i] for i in range(len(resolver))]
+    resolver.prepend(str(Path(path).resolve().parent))
+    try:
+        scene = mi.load_string(mitsuba_scene_text(path), spp=str(spp), **mitsuba_size_params(path, width, height))
+    finally:
+        resolver.clear()
+        for folder in saved:
+            resolver.append(folder)
     return np.array(mi.render(scene, seed=seed, spp=spp), dtype=np.float64)[..., :3]
