@@ -15,6 +15,16 @@ from causticl.paths import new_file_mode
 IMAGE_SUFFIXES = (".exr", ".png", ".jpg", ".jpeg")
 
 
+# Image formats that store linear values; others (PNG, JPEG) hold sRGB-encoded ones.
+LINEAR_IMAGE_SUFFIXES = (".exr", ".hdr", ".pfm")
+
+
+def srgb_decode(x: np.ndarray) -> np.ndarray:
+    """sRGB-encoded values in [0, 1] -> linear (the inverse of srgb_encode)."""
+    x = np.clip(x, 0.0, 1.0)
+    return np.where(x <= 0.04045, x / 12.92, ((x + 0.055) / 1.055) ** 2.4)
+
+
 def srgb_encode(x: np.ndarray) -> np.ndarray:
     x = np.clip(x, 0.0, 1.0)
     return np.where(x <= 0.0031308, 12.92 * x, 1.055 * np.power(x, 1.0 / 2.4) - 0.055)

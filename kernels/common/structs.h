@@ -108,11 +108,12 @@ typedef struct {
 #define LIGHT_DIRECTIONAL 2
 #define LIGHT_CONSTANT 3
 #define LIGHT_SPOT 4
+#define LIGHT_ENVMAP 5
 
 #define LIGHT_CAUSTIC 1  // SMS connects to it (caustic_emitter_*)
 
 typedef struct {
-    float4 radiance;   // area, constant: radiance; point, spot: intensity; directional: irradiance
+    float4 radiance;   // area, constant: radiance; point, spot: intensity; directional: irradiance; envmap: unused (its texels)
     float4 position;   // point, spot: position
     float4 direction;  // directional: direction the light travels; spot: its axis
     float4 spot;       // spot: cos(cutoff), cos(beam width), cutoff (radians), 1 / (cutoff - beam width)
@@ -121,6 +122,18 @@ typedef struct {
     int flags;
     float select_pdf;  // probability of choosing this light in next-event estimation
 } Light;
+
+// The one lat-long environment map of a scene (Mitsuba 3's envmap), with its texels and sampling
+// tables in scene/envmap.h's buffers.
+typedef struct {
+    float4 axis_x;     // to_world's rotation: the world directions of the map's local x, y, z
+    float4 axis_y;     //   (local y is the map's up, v = 0)
+    float4 axis_z;
+    int width;         // texels per row (after Mitsuba's padding to at least 2 x 3)
+    int height;        // rows
+    int pad0;
+    int pad1;
+} EnvMapInfo;
 
 // ---- filters ----
 #define FILTER_BOX 0
@@ -154,7 +167,11 @@ typedef struct {
     int num_shapes;
     int num_triangles;
     int num_analytic;
-    int env_light;        // index of the constant environment light, or -1
+    int env_light;        // index of the environment light (constant or envmap), or -1
     int max_depth;
     int rr_depth;
+    int hide_emitters;    // camera rays see no emitter (Mitsuba's path integrator hide_emitters)
+    int pad0;
+    int pad1;
+    int pad2;
 } SceneConsts;

@@ -75,6 +75,22 @@ inline void write_sms_request(PathCtx* ctx, int slot, const SurfaceHit* sh, Fram
 }
 #endif
 
+#ifdef HAS_AREA_LIGHT
+// Area emitters a camera ray passes through under hide_emitters before the next one counts as
+// seen: more than any scene stacks in front of a camera, and a bound on the loop.
+#define HIDE_EMITTERS_MAX_SKIPS 64
+
+// hide_emitters (Mitsuba 3's path integrator): a camera ray passes through every area emitter in
+// its way to what lies behind it. Returns whether it still hits something (then *h, *sh).
+inline bool skip_area_emitters(const SceneData* sc, vec3 d, Hit* h, SurfaceHit* sh, bool hit) {
+    for (int n = 0; hit && sc->surf.shapes[sh->shape].emitter >= 0 && n < HIDE_EMITTERS_MAX_SKIPS; ++n) {
+        vec3 o = offset_ray_origin(sh->p, sh->ng, d);
+        hit = trace_closest(&sc->geom, o, d, INF_F, sh->prim, h);
+        if (hit) surface_interaction(&sc->surf, o, d, h, sh);
+    }
+    return hit;
+}
+#endif
 
 SIMD_SAFE_INLINE PathResult trace_path(const SceneData* sc, vec3 o, vec3 d, Rng* rng, PathCtx* ctx) {
     PathResult res;
@@ -97,19 +113,30 @@ SIMD_SAFE_INLINE PathResult trace_path(const SceneData* sc, vec3 o, vec3 d, Rng*
 #endif
     for (int depth = 0;; ++depth) {
         Hit h;
-        if (!trace_closest(&sc->geom, o, d, INF_F, skip, &h)) {
-#ifdef HAS_ENV_LIGHT
+        SurfaceHit sh;
+        bool hit = trace_closest(&sc->geom, o, d, INF_F, skip, &h);
+        if (hit) surface_interaction(&sc->surf, o, d, &h, &sh);
+#ifdef HAS_AREA_LIGHT
+        if (depth == 0 && sc->consts->hide_emitters) hit = skip_area_emitters(sc, d, &h, &sh, hit);
+#endif
+        if (!hit) {
+#if defined(HAS_ENV_LIGHT) || defined(HAS_ENVMAP)
+            // hide_emitters hides the environment from camera rays too; seen through a specular
+            // surface it shows, as in Mitsuba 3 (whose test is that the path met a surface).
             int e = sc->consts->env_light;
-            if (e >= 0) {
-                float w = prev_delta ? 1.0f : mis_power(prev_pdf, env_light_pdf(sc));
-                vec3 c = beta * v3_from4(sc->lights[e].radiance) * w;
+            if (e >= 0 && !(depth == 0 && sc->consts->hide_emitters)) {
+                float env_pdf;
+                vec3 le = env_light_eval(sc, e, d, &env_pdf);
+                float w = prev_delta ? 1.0f : mis_power(prev_pdf, env_pdf);
+                vec3 c = beta * le * w;
                 res.L += c;
+#ifdef CAUSTICS_LAYER
+                if (caustic_state == CAUSTIC_CHAIN) res.caustic += c;
+#endif
             }
 #endif
             break;
         }
-        SurfaceHit sh;
-        surface_interaction(&sc->surf, o, d, &h, &sh);
         __global const ShapeInfo* shp = &sc->surf.shapes[sh.shape];
         bool is_caster = (shp->flags & SHAPE_CASTER) != 0;
         bool covered = false;

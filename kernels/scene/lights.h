@@ -150,20 +150,36 @@ SIMD_SAFE_INLINE LightSample light_sample(const SceneData* sc, vec3 ref, float u
         break;
     }
 #endif
+#ifdef HAS_ENVMAP
+    case LIGHT_ENVMAP: {
+        float pdf;
+        ls.radiance = envmap_sample(&sc->env, u, &ls.wi, &pdf);
+        ls.pdf = L->select_pdf * pdf;
+        break;
+    }
+#endif
     default:
         break;
     }
     return ls;
 }
 
-inline float env_light_pdf(const SceneData* sc) {
-#ifdef HAS_ENV_LIGHT
-    int e = sc->consts->env_light;
-    return e >= 0 ? sc->lights[e].select_pdf * (0.25f * INV_PI_F) : 0.0f;
-#else
-    return 0.0f;
+#if defined(HAS_ENV_LIGHT) || defined(HAS_ENVMAP)
+// Radiance the environment light `e` sends along -d (d: the unit direction of a ray that left the
+// scene), and in *pdf the density, selection included, with which light_sample picks d.
+inline vec3 env_light_eval(const SceneData* sc, int e, vec3 d, float* pdf) {
+    __global const Light* L = &sc->lights[e];
+#ifdef HAS_ENVMAP
+    if (L->kind == LIGHT_ENVMAP) {
+        vec3 r = envmap_eval(&sc->env, d, pdf);
+        *pdf *= L->select_pdf;
+        return r;
+    }
 #endif
+    *pdf = L->select_pdf * (0.25f * INV_PI_F);
+    return v3_from4(L->radiance);
 }
+#endif
 
 // Shadow rays stop this fraction short of the light point so as not to hit the emitter itself,
 // and also short by twice the ray offset at the light point: far from the origin (a scene

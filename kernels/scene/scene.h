@@ -10,6 +10,9 @@
 #include "geometry/interaction.h"
 #include "geometry/sample_shape.h"
 #include "scene/texture.h"
+#ifdef HAS_ENVMAP
+#include "scene/envmap.h"
+#endif
 #ifdef HAS_NORMALMAP
 #include "scene/normalmap.h"
 #endif
@@ -28,6 +31,9 @@ typedef struct {
 #endif
 #ifdef HAS_TEXTURES
     TextureData tex;
+#endif
+#ifdef HAS_ENVMAP
+    EnvMapData env;
 #endif
 #ifdef HAS_NORMALMAP
     __global const NormalMapInfo* nm_infos;

@@ -261,7 +261,7 @@ def test_absurd_film_sizes(tmp_path):
     ('<shape type="sphere">\n<ref id="nothing"/></shape>', r":4: <ref id='nothing'> refers to an id that is not defined"),
     ('<bsdf type="twosided" id="loop">\n<ref id="loop"/></bsdf><shape type="sphere"><ref id="loop"/></shape>',
      r":3: <bsdf type='twosided'> contains itself \(a circular <ref>\)"),
-    ('\n<emitter type="envmap"/>', r":4: <emitter type='envmap'> is not supported \(area, point, spot, directional, constant\)"),
+    ('\n<emitter type="projector"/>', r":4: <emitter type='projector'> is not supported \(area, point, spot, directional, constant, envmap\)"),
     ('<shape type="sphere">\n<float name="radius" value="two"/></shape>', r":4: .*'two' is not a number"),
     ('<shape type="sphere">\n<rgb name="radius" value="1"/></shape>', r":4: <shape type='sphere'> property 'radius' must be a <float>"),
     ('\n<integrator type="bdpt"/>', r":4: <integrator type='bdpt'> is not supported"),

@@ -62,6 +62,7 @@ ALL_CONTENT = {
     "HAS_TRIANGLES", "HAS_RECTANGLE", "HAS_DISK", "HAS_SPHERE", "HAS_CYLINDER", "HAS_DIFFUSE", "HAS_CONDUCTOR",
     "HAS_ROUGHCONDUCTOR", "HAS_DIELECTRIC", "HAS_ROUGHDIELECTRIC", "HAS_PLASTIC", "HAS_THINDIELECTRIC", "HAS_TEXTURES",
     "HAS_NORMALMAP", "HAS_AREA_LIGHT", "HAS_POINT_LIGHT", "HAS_SPOT_LIGHT", "HAS_DIRECTIONAL_LIGHT", "HAS_ENV_LIGHT",
+    "HAS_ENVMAP",
 }
 
 
@@ -106,11 +107,13 @@ MARKERS = [
     (any_of("HAS_ROUGHCONDUCTOR", "HAS_ROUGHDIELECTRIC"), r"\bmf_\w+\s*\(|\bMicrofacet\b"),
     (any_of("HAS_TEXTURES"), r"\btex_eval\b|\bTextureData\b|\btex_infos\b"),
     (any_of("HAS_NORMALMAP"), r"\bnm_\w+"),
-    (any_of("HAS_AREA_LIGHT"), r"\barea_light_pdf\b|case LIGHT_AREA\b"),
+    (any_of("HAS_AREA_LIGHT"), r"\barea_light_pdf\b|case LIGHT_AREA\b|\bskip_area_emitters\b"),
     (any_of("HAS_POINT_LIGHT"), r"case LIGHT_POINT\b|kind == LIGHT_POINT\b"),
     (any_of("HAS_SPOT_LIGHT"), r"\bspot_falloff\b|case LIGHT_SPOT\b|kind == LIGHT_SPOT\b"),
     (any_of("HAS_DIRECTIONAL_LIGHT"), r"case LIGHT_DIRECTIONAL\b"),
-    (any_of("HAS_ENV_LIGHT"), r"->env_light\b|case LIGHT_CONSTANT\b"),
+    (any_of("HAS_ENV_LIGHT", "HAS_ENVMAP"), r"->env_light\b|\benv_light_eval\b"),
+    (any_of("HAS_ENV_LIGHT"), r"case LIGHT_CONSTANT\b"),
+    (any_of("HAS_ENVMAP"), r"\benvmap_\w+\s*\(|\bEnvMapData\b|\benv_(info|texels|tables)\b|case LIGHT_ENVMAP\b"),
     (any_of("CAUSTICS_LAYER"), r"\bout_caustic\b|\bcaustic_state\b"),
     # the SMS machinery: requests, the walk's vertex type, every sms_* function
     (any_of("SMS"), r"\bSMSRequest\b|\bMVertex\b|\bsms_\w+\s*\(|\bwrite_sms_request\b"),
@@ -211,6 +214,7 @@ SCENE_BUFFER_FEATURE = {
     r"^tex_(infos|texels)$": any_of("HAS_TEXTURES"),
     r"^nm_(infos|texels)$": any_of("HAS_NORMALMAP"),
     r"^nm_moments$": sms_only(any_of("HAS_NORMALMAP")),  # only the two-stage walk reads them
+    r"^env_(info|texels|tables)$": any_of("HAS_ENVMAP"),
 }
 
 
@@ -230,6 +234,32 @@ def test_buffers_only_for_present_features(name, loaded):
         assert groups == {"pass"} | ({"sms"} if sms else set()) | ({"reuse"} if method == "reuse" and sms else set())
         assert ("pass.caustic" in pass_names) is False  # no caustics layer asked for
         assert not any(n in pass_names for n in ("pass.clamped", "pass.cascades"))
+
+
+ENVMAP_SCENE = """<scene version="3.0.0">
+    <sensor type="perspective"><film type="hdrfilm"><integer name="width" value="8"/><integer name="height" value="8"/></film></sensor>
+    <shape type="sphere"><bsdf type="dielectric"/></shape>
+    <shape type="rectangle"><transform name="to_world"><translate z="-2"/></transform></shape>
+    <emitter type="envmap"><string name="filename" value="sky.exr"/></emitter>
+</scene>"""
+
+
+def test_envmap_switch_code_and_buffers(tmp_path, cl_device):
+    """An envmap scene's programs (pt and an SMS method) carry the envmap's code and buffers, and
+    only its: the built-in scenes above, which have none, lack both."""
+    from causticl.imageio import write_image
+
+    write_image(tmp_path / "sky.exr", np.ones((4, 8, 3), np.float32))
+    (tmp_path / "env.xml").write_text(ENVMAP_SCENE)
+    scene = load_scene(tmp_path / "env.xml")
+    for method in ("pt", "sms"):
+        features = derive_features(scene, method)
+        want = {"HAS_SPHERE", "HAS_RECTANGLE", "HAS_DIFFUSE", "HAS_DIELECTRIC", "HAS_ENVMAP"}
+        assert set(features.defines) - {"SMS", "MAX_CHAIN"} == want, method
+        assert check_markers(assembled(scene, features, cl_device), features.defines) == [], method
+        host = scenegpu.host_scene(scene, features)
+        names = [n for n, _ in scenegpu.memory_plan(host, types.SimpleNamespace(nbytes=0), features)]
+        assert {"env_info", "env_texels", "env_tables"} <= set(names)
 
 
 def test_device_bytes_grow_with_the_method(tmp_path):

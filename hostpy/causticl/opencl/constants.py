@@ -47,6 +47,7 @@ LIGHT_POINT = 1
 LIGHT_DIRECTIONAL = 2
 LIGHT_CONSTANT = 3
 LIGHT_SPOT = 4
+LIGHT_ENVMAP = 5
 LIGHT_CAUSTIC = 1
 
 # CameraParams.filter
@@ -89,7 +90,8 @@ MAT_KIND = {
     "plastic": MAT_PLASTIC,
     "thindielectric": MAT_THINDIELECTRIC,
 }
-LIGHT_KIND = {"area": LIGHT_AREA, "point": LIGHT_POINT, "directional": LIGHT_DIRECTIONAL, "constant": LIGHT_CONSTANT, "spot": LIGHT_SPOT}
+LIGHT_KIND = {"area": LIGHT_AREA, "point": LIGHT_POINT, "directional": LIGHT_DIRECTIONAL, "constant": LIGHT_CONSTANT, "spot": LIGHT_SPOT,
+              "envmap": LIGHT_ENVMAP}
 TEX_KIND = {"bitmap": TEX_BITMAP, "checker": TEX_CHECKER, "tiles": TEX_TILES}
 
 

@@ -65,13 +65,15 @@ FIELDS: dict[str, list[tuple[str, str]]] = {
     + _f("tiles", "grout")
     + _i("nearest", "pad0"),
     "Light": _f4("radiance", "position", "direction", "spot") + _i("kind", "shape", "flags") + _f("select_pdf"),
+    "EnvMapInfo": _f4("axis_x", "axis_y", "axis_z") + _i("width", "height", "pad0", "pad1"),
     "CameraParams": _f4("origin", "forward", "right", "up")
     + _i("full_width", "full_height", "crop_x", "crop_y", "width", "height", "filter")
     + _f("filter_stddev", "near_clip", "far_clip")
     + _i("pad0", "pad1"),
     "SceneConsts": _f4("bbox_min", "bbox_max")
     + _f("scene_radius")
-    + _i("num_lights", "num_shapes", "num_triangles", "num_analytic", "env_light", "max_depth", "rr_depth"),
+    + _i("num_lights", "num_shapes", "num_triangles", "num_analytic", "env_light", "max_depth", "rr_depth", "hide_emitters")
+    + _i("pad0", "pad1", "pad2"),
 }
 
 HEADERS: dict[str, str] = {name: "common/structs.h" for name in FIELDS}

@@ -71,6 +71,8 @@ def scene_at(scene: Scene, frame: int) -> Scene:
                     e.direction = m[:3, :3] @ np.asarray(e.direction, float)
             elif e.kind == "directional":
                 e.direction = m[:3, :3] @ np.asarray(e.direction, float)
+            elif e.kind == "envmap":  # rigid keys turn the map; its translation is ignored
+                e.to_world = m @ np.asarray(e.to_world, float)
         else:
             raise InputError(f"animation target '{key.target}': expected shape:, emitter: or normalmap:")
     return out

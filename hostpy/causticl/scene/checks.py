@@ -20,6 +20,7 @@ import numpy as np
 from causticl.errors import InputError
 from causticl.scene import model
 from causticl.scene.context import LoadContext, gray_texture, role_flags  # noqa: F401  (the loaders' names)
+from causticl.scene.envmap import ENV_NOT_CAUSTIC, ENVIRONMENT_KINDS, check_envmap
 
 # The limits, also under this module's name: the loaders and the layers above import them from here.
 from causticl.scene.limits import (  # noqa: F401
@@ -262,7 +263,7 @@ def check_magnitudes(scene: model.Scene, where: str) -> None:
 
 SHAPE_KINDS = ("rectangle", "disk", "sphere", "cylinder", "mesh")
 MATERIAL_KINDS = ("diffuse", "conductor", "roughconductor", "dielectric", "roughdielectric", "plastic", "thindielectric")
-EMITTER_KINDS = ("area", "point", "spot", "directional", "constant")
+EMITTER_KINDS = ("area", "point", "spot", "directional", "constant", "envmap")
 TEXTURE_KINDS = ("constant", "bitmap", "checker", "tiles")
 TEXTURE_FILTERS = ("bilinear", "nearest")
 DISTRIBUTIONS = ("beckmann", "ggx")
@@ -515,6 +516,10 @@ def check_emitter_fields(scene: model.Scene, i: int, e, where: str) -> None:
         _real(where, f"{label} beam_width", e.beam_width, lambda f: 0.0 <= f <= cutoff, f"an angle in degrees within [0, cutoff_angle = {cutoff:g}]")
     _flag(where, f"{label} caustic", e.caustic)
     _flag(where, f"{label} caustic_multi", e.caustic_multi)
+    if e.kind == "envmap":
+        check_envmap(where, label, e)
+    if e.kind in ENVIRONMENT_KINDS and e.caustic:
+        raise InputError(f"{where}: {label} is a {e.kind} environment, which cannot be a caustic emitter ({ENV_NOT_CAUSTIC})")
 
 
 def check_animation(scene: model.Scene, where: str) -> None:
@@ -546,10 +551,15 @@ def check_model(scene: model.Scene, where: str) -> None:
         check_shape_fields(scene, i, s, where)
     for i, e in enumerate(scene.emitters):
         check_emitter_fields(scene, i, e, where)
+    env = [e.name or str(i) for i, e in enumerate(scene.emitters) if e.kind in ENVIRONMENT_KINDS]
+    if len(env) > 1:
+        raise InputError(f"{where}: emitters {', '.join(env)} are all environments; a scene has one at most (as in Mitsuba 3)")
     check_animation(scene, where)
 
 
 def emitter_power(e: model.Emitter) -> float:
+    if e.kind == "envmap":  # an image not read yet (the API's filename) counts as bright
+        return e.scale * (float(np.max(e.data)) if e.data is not None and np.size(e.data) else 1.0)
     value = {"point": e.intensity, "spot": e.intensity, "directional": e.irradiance}.get(e.kind, e.radiance)
     return float(np.max(np.asarray(value, dtype=np.float64)))
 
@@ -560,7 +570,7 @@ def light_warning(scene: model.Scene, where: str) -> str | None:
     if any(emitter_power(e) > 0.0 for e in scene.emitters):
         return None
     what = "no light" if not scene.emitters else f"no light with power above zero ({len(scene.emitters)} emitters, all of zero power)"
-    return f"{where}: the scene has {what}: the image will be black (give a shape an area emitter, or add a point, spot, directional or constant emitter, with radiance above zero)"
+    return f"{where}: the scene has {what}: the image will be black (give a shape an area emitter, or add a point, spot, directional, constant or envmap emitter, with radiance above zero)"
 
 
 def validate_scene(scene: model.Scene, where: str) -> None:

@@ -10,7 +10,9 @@ otherwise the category is inferred:
   first vertex of a chain (caster_multi) and a later one (bouncer) too.
 - receivers: every other shape that is not a light.
 - caustic emitters: point, spot and directional lights, and area lights that are small relative to
-  the scene (see SMALL_EMITTER_SIZE_RATIO). Constant (environment) light never is.
+  the scene (see SMALL_EMITTER_SIZE_RATIO). An environment (constant, envmap) never is: SMS
+  solves chains to points on lights, and the path tracer keeps environment light (checks.py
+  refuses a tagged one).
 """
 
 from __future__ import annotations

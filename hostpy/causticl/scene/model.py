@@ -133,10 +133,14 @@ class Material:
 
 @dataclass
 class Emitter:
-    """kind: area (attached to a shape) | point | spot | directional | constant (environment).
+    """kind: area (attached to a shape) | point | spot | directional | constant (environment) |
+    envmap (environment).
 
     A spot (Mitsuba 3's) is a point light whose intensity is full within `beam_width` degrees of
     its axis `direction` and falls linearly in angle to 0 at `cutoff_angle` degrees.
+    An envmap (Mitsuba 3's) is a lat-long image of the radiance arriving from each direction:
+    `data` (H, W, 3) linear RGB, row 0 toward the map's +y, or `filename` to read it from, times
+    `scale`, turned by the rotation of `to_world` (its translation is ignored, as in Mitsuba).
     """
 
     kind: str
@@ -151,6 +155,10 @@ class Emitter:
     caustic: bool | None = None  # SMS samples it (caustic_emitter_single or _multi); None = inferred
     caustic_multi: bool | None = None  # caustic_emitter_multi: flagged for multi-bounce chains (implies caustic)
     name: str = ""
+    filename: str | None = None  # envmap: its image file (resolved path)
+    data: np.ndarray | None = None  # envmap: (H, W, 3) linear radiance, read from `filename` when None
+    scale: float = 1.0  # envmap: factor on the image's values
+    to_world: np.ndarray = field(default_factory=lambda: np.eye(4))  # envmap: its rotation turns the map
 
 
 @dataclass

@@ -43,6 +43,7 @@ _LIGHT_SWITCH = {
     "spot": "HAS_SPOT_LIGHT",
     "directional": "HAS_DIRECTIONAL_LIGHT",
     "constant": "HAS_ENV_LIGHT",
+    "envmap": "HAS_ENVMAP",
 }
 
 

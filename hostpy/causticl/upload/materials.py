@@ -10,7 +10,7 @@ from dataclasses import dataclass, field
 import numpy as np
 
 from causticl.errors import InputError
-from causticl.imageio import read_image
+from causticl.imageio import read_image, srgb_decode
 from causticl.opencl import structs
 from causticl.opencl.constants import (
     MAT_GGX,
@@ -29,12 +29,6 @@ LUMINANCE = np.array([0.212671, 0.715160, 0.072169])
 def _f4(v, w: float = 0.0) -> np.ndarray:
     a = np.asarray(v, dtype=np.float64).reshape(-1)
     return np.array([a[0], a[1], a[2], w], dtype=np.float32)
-
-
-def srgb_decode(x: np.ndarray) -> np.ndarray:
-    """sRGB-encoded values in [0, 1] -> linear (the inverse of imageio.srgb_encode)."""
-    x = np.clip(x, 0.0, 1.0)
-    return np.where(x <= 0.04045, x / 12.92, ((x + 0.055) / 1.055) ** 2.4)
 
 
 def bitmap_texels(t) -> np.ndarray:

@@ -32,6 +32,8 @@ from causticl.scene.infer import scene_diagonal, shape_area
 from causticl.scene.model import Scene, Shape
 from causticl.scene.roles import shape_is_caster, shape_is_receiver
 from causticl.upload import bvh
+from causticl.scene.envmap import ENVIRONMENT_KINDS
+from causticl.upload.envmap import envmap_arrays, mean_radiance
 from causticl.upload.features import FeatureSet
 from causticl.upload.materials import material_array, texture_arrays
 from causticl.upload.normalmaps import scene_normalmaps
@@ -55,6 +57,9 @@ SCENE_BUFFERS: list[tuple[str, str, str, str | tuple[str, ...] | None]] = [
     # slope moments feed only the two-stage walk's LEAN sampling (kernels/integrator/sms_core.h)
     ("__global const float4*", "nm_moments", "nm_moments", ("HAS_NORMALMAP", "SMS")),
     ("__global const Light*", "lights", "lights", None),
+    ("__global const EnvMapInfo*", "env_info", "env.info", "HAS_ENVMAP"),
+    ("__global const float4*", "env_texels", "env.texels", "HAS_ENVMAP"),
+    ("__global const float*", "env_tables", "env.tables", "HAS_ENVMAP"),
     ("__global const CameraParams*", "camera", "cam", None),
     ("__global const SceneConsts*", "consts", "consts", None),
 ]
@@ -324,7 +329,8 @@ def emitter_power(scene: Scene, e) -> float:
     """Emitted power of an emitter (mean over the colour channels), the light-selection weight of
     next-event estimation: area lights pi L A (one-sided, cosine-weighted), point lights 4 pi I,
     spot lights I times the solid angle their profile weights (spot_solid_angle), and the lights without a shape over the scene's bounding disk (directional: pi R^2 E) or
-    sphere (constant environment: 4 pi^2 R^2 L), as pbrt-v4's power light sampler does."""
+    sphere (constant environment: 4 pi^2 R^2 L; an envmap: L its radiance averaged over the
+    directions), as pbrt-v4's power light sampler does."""
     if e.kind == "area":
         return math.pi * float(np.mean(e.radiance)) * shape_area(scene.shapes[e.shape])
     if e.kind == "point":
@@ -334,7 +340,8 @@ def emitter_power(scene: Scene, e) -> float:
     r = 0.5 * scene_diagonal(scene)
     if e.kind == "directional":
         return math.pi * r * r * float(np.mean(e.irradiance))
-    return 4.0 * math.pi * math.pi * r * r * float(np.mean(e.radiance))
+    radiance = mean_radiance(e) if e.kind == "envmap" else float(np.mean(e.radiance))
+    return 4.0 * math.pi * math.pi * r * r * radiance
 
 
 def spot_solid_angle(cutoff_deg: float, beam_deg: float) -> float:
@@ -370,7 +377,8 @@ def light_select_pdfs(scene: Scene) -> np.ndarray:
 
 
 def _light_array(scene: Scene) -> tuple[np.ndarray, int]:
-    """Light per emitter, and the index of the constant environment light (-1 for none)."""
+    """Light per emitter, and the index of the environment light (-1 for none; at most one,
+    checks.validate_scene). An envmap's radiance is its texels (upload/envmap.py)."""
     lights = structs.zeros("Light", len(scene.emitters))
     env = -1
     select = light_select_pdfs(scene)
@@ -387,9 +395,9 @@ def _light_array(scene: Scene) -> tuple[np.ndarray, int]:
         elif e.kind == "spot":
             r["radiance"], r["position"], r["direction"] = _f4(e.intensity), _f4(e.position), _f4(_unit(e.direction))
             r["spot"] = spot_params(e.cutoff_angle, e.beam_width)
-        else:
+        elif e.kind == "directional":
             r["radiance"], r["direction"] = _f4(e.irradiance), _f4(_unit(e.direction))
-        if e.kind == "constant":
+        if e.kind in ENVIRONMENT_KINDS:
             env = i
     return lights, env
 
@@ -408,6 +416,7 @@ def _consts_array(
     c["env_light"] = env
     c["max_depth"] = scene.render.max_depth
     c["rr_depth"] = scene.render.rr_depth
+    c["hide_emitters"] = int(bool(scene.render.hide_emitters))
     return consts
 
 
@@ -435,6 +444,8 @@ def host_scene(scene: Scene, features: FeatureSet, frame: int = 0, normalmap_cac
         arrays["nm_infos"], arrays["nm_texels"], arrays["nm_moments"], nm_index = scene_normalmaps(scene, frame=frame, cache=normalmap_cache)
     arrays["materials"] = material_array(scene, textures, nm_index)
     arrays["lights"], env = _light_array(scene)
+    if features.has("HAS_ENVMAP"):
+        arrays.update(envmap_arrays(scene))
     arrays["camera"] = _camera_array(scene)
     consts = _consts_array(scene, (lo, hi), radius, len(triangles), n_analytic, env)
     arrays["consts"] = consts

@@ -15,11 +15,13 @@ import tomllib
 import numpy as np
 
 from causticl.errors import InputError
+from causticl.imageio import LINEAR_IMAGE_SUFFIXES
 from causticl.normalmaps.procedural import MAX_SLOPE_CORRELATION
 from causticl.scene import ior as ior_tables
 from causticl.scene import model
 from causticl.scene import transform as tf
 from causticl.scene.checks import MAX_FILM_SIDE, TYPE_WORDS, LoadContext, check_crop, check_film, convert, field_types, gray_texture, role_flags
+from causticl.scene.envmap import ENV_NOT_CAUSTIC, ENVIRONMENT_KINDS, load_envmap_file, rotation_problem
 from causticl.scene.formats.toml_tables import Table, scene_params, substitute, transform_of, vector_of
 from causticl.scene.meshes import load_mesh
 
@@ -27,10 +29,9 @@ FORMAT_VERSION = 1
 SHAPE_KINDS = ("rectangle", "disk", "sphere", "cylinder", "mesh")
 MATERIAL_KINDS = ("diffuse", "conductor", "roughconductor", "dielectric", "roughdielectric", "plastic", "thindielectric")
 TEXTURE_KINDS = ("constant", "bitmap", "checker", "tiles")
-EMITTER_KINDS = ("point", "spot", "directional", "constant")
+EMITTER_KINDS = ("point", "spot", "directional", "constant", "envmap")
 ANIMATION_KINDS = ("rotate", "translate", "blur")
 PROCEDURAL_NORMALMAP_KINDS = ("gaussian",)
-LINEAR_IMAGE_SUFFIXES = (".exr", ".hdr", ".pfm")
 DEFAULT_MATERIAL_NAME = "default"
 # Largest procedural normal-map side: the film's limit, for the same reason (memory, typos).
 MAX_NORMALMAP_SIDE = MAX_FILM_SIDE
@@ -373,10 +374,27 @@ class _TomlLoader:
                                 f"needs 0 <= beam_width <= cutoff_angle <= 180 degrees (got {e.beam_width:g} and {e.cutoff_angle:g})")
             else:
                 e.irradiance = t.color("irradiance", 1.0)
+        elif kind == "envmap":
+            self._envmap(t, e)
         else:
             e.radiance = t.color("radiance", 1.0)
+        if kind in ENVIRONMENT_KINDS and e.caustic:
+            raise t.err("caustic_emitter_multi" if t.has("caustic_emitter_multi") else "caustic_emitter_single",
+                        f"an environment cannot be a caustic emitter ({ENV_NOT_CAUSTIC})")
         t.finish()
         self.scene.emitters.append(e)
+
+    def _envmap(self, t: Table, e: model.Emitter) -> None:
+        """Mitsuba 3's envmap: filename, scale (1), to_world (operations, a rotation)."""
+        e.scale = t.number("scale", 1.0, nonnegative=True)
+        m = transform_of(t, "to_world")
+        if m is not None and rotation_problem(m):
+            raise t.err("to_world", rotation_problem(m))
+        e.to_world = np.eye(4) if m is None else m
+        fname = t.string("filename")
+        if fname is None:
+            raise t.err("filename", "missing (the lat-long image of the environment)")
+        load_envmap_file(self.ctx, e, fname, None, f"{t.sub('filename')}: envmap")
 
     def _resolve_target(self, t: Table, kind: str) -> str:
         target = t.string("target")

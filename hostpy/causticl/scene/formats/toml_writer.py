@@ -187,7 +187,7 @@ def _shape_lines(s: model.Shape, scene: model.Scene, names: list[str], base: Pat
     return out
 
 
-def _emitter_lines(e: model.Emitter, scene: model.Scene) -> list[str]:
+def _emitter_lines(e: model.Emitter, scene: model.Scene, base_dir=None) -> list[str]:
     out = ["[[emitters]]", f"kind = {_value(e.kind)}", f"name = {_value(e.name)}"]
     if e.kind == "point":
         out += [f"position = {_value(e.position)}", f"intensity = {_value(e.intensity)}"]
@@ -196,6 +196,11 @@ def _emitter_lines(e: model.Emitter, scene: model.Scene) -> list[str]:
                 f"cutoff_angle = {_value(float(e.cutoff_angle))}", f"beam_width = {_value(float(e.beam_width))}"]
     elif e.kind == "directional":
         out += [f"direction = {_value(e.direction)}", f"irradiance = {_value(e.irradiance)}"]
+    elif e.kind == "envmap":
+        if e.filename is None:
+            raise ValueError("an envmap holding only in-memory data cannot be written to TOML")
+        out += [f"filename = {_value(_path_for(e.filename, base_dir))}", f"scale = {_value(float(e.scale))}",
+                f"to_world = {_value([{'matrix': _matrix(e.to_world)}])}"]
     else:
         out.append(f"radiance = {_value(e.radiance)}")
     if scene.flag_sources.get("emitters") != "inferred":
@@ -231,7 +236,7 @@ def dumps_toml(scene: model.Scene, base_dir: Path | str | None = None) -> str:
         out += _shape_lines(s, scene, names, base)
     for e in scene.emitters:
         if e.kind != "area":
-            out += _emitter_lines(e, scene)
+            out += _emitter_lines(e, scene, base)
     for a in scene.animation:
         out += _animation_lines(a)
     return "\n".join(out)

@@ -1,0 +1,27 @@
+"""Environment map files for the tests: any suffix causticl's readers and Mitsuba 3 both take."""
+
+from __future__ import annotations
+
+from pathlib import Path
+
+import numpy as np
+
+from causticl.imageio import write_image
+
+
+def write_map(path, data: np.ndarray) -> Path:
+    """Writes (H, W, 3) linear values: EXR and PNG through causticl.imageio, RGBE `.hdr` (which
+    causticl only reads) through OpenImageIO."""
+    path = Path(path)
+    data = np.ascontiguousarray(data, dtype=np.float32)
+    if path.suffix.lower() != ".hdr":
+        write_image(path, data)
+        return path
+    import OpenImageIO as oiio
+
+    out = oiio.ImageOutput.create(str(path))
+    if out is None or not out.open(str(path), oiio.ImageSpec(data.shape[1], data.shape[0], 3, "float")):
+        raise OSError(f"cannot write {path}: {oiio.geterror()}")
+    out.write_image(data)
+    out.close()
+    return path
