@@ -4,6 +4,8 @@ implementations are causticl.commands.report's (the references' validation ladde
 
 from __future__ import annotations
 
+import numpy as np
+
 from causticl.commands.report import agreement, block_means  # noqa: F401  (re-exported for the tests)
 from causticl.commands.report import mitsuba_scene_text as mitsuba_xml_text  # noqa: F401
 from causticl.commands.report import render_mitsuba as _render_mitsuba
@@ -45,11 +47,9 @@ def write(folder, name: str, text: str):
     return p
 
 
-def region_ratio(ours, theirs, mask):
-    """(causticl's mean, Mitsuba's mean, the standard error of their difference) over the pixels
-    of `mask`, from independent runs of each."""
-    import numpy as np
-
+def region_means(ours: list, theirs: list, mask) -> tuple[float, float, float]:
+    """The mean over the pixels of `mask` (all channels) of two sets of independent renders: both
+    means and the standard error of their difference, from the spread of the runs."""
     a = np.array([o.mean(axis=-1)[mask].mean() for o in ours])
     b = np.array([t.mean(axis=-1)[mask].mean() for t in theirs])
     se = np.hypot(a.std(ddof=1) / np.sqrt(len(a)), b.std(ddof=1) / np.sqrt(len(b)))
@@ -60,8 +60,6 @@ def pt_agreement(path, label: str, device, spp: int = 64, runs: int = 8, seed: i
     """Independent path-traced renders of a scene file by causticl (seeds seed, seed + 1, ...)
     and by Mitsuba 3, at the file's own size; prints and returns their agreement() and the runs."""
     import time
-
-    import numpy as np
 
     from causticl.rendering.engine import render
     from causticl.scene import load_scene
@@ -98,8 +96,6 @@ def sms_coating_agreement(folder, scene_text: str, label: str, device, spp: int,
     base, above a tenth of its peak). Returns (agreement, [(region, mean_a, mean_b, se)])."""
     import time
 
-    import numpy as np
-
     from causticl.rendering.engine import render
     from causticl.scene import load_scene
 
@@ -123,7 +119,7 @@ def sms_coating_agreement(folder, scene_text: str, label: str, device, spp: int,
           f"ratio {a['mean_a'] / a['mean_b']:.4f} (se {a['mean_se'] / a['mean_b']:.4f}), max |z| {a['max_abs_z']:.2f} < {a['threshold']:.2f}")
     regions = []
     for name, mask in masks.items():
-        mean_a, mean_b, se = region_ratio(ours, theirs, mask)
+        mean_a, mean_b, se = region_means(ours, theirs, mask)
         print(f"  {name} ({mask.sum()} pixels): causticl {mean_a:.4f}, Mitsuba {mean_b:.4f}, ratio {mean_a / mean_b:.4f} (se {se / mean_b:.4f})")
         regions.append((name, mean_a, mean_b, se))
     return a, regions
