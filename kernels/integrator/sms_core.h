@@ -363,7 +363,9 @@ SIMD_SAFE_INLINE vec3 chain_throughput(const SceneData* sc, const RS(Chain)* ch,
         float ci = v3_dot(wi, n);
         if (v->eta == RL(1.0)) {
 #if defined(HAS_CONDUCTOR) || defined(HAS_ROUGHCONDUCTOR)
-            if (!(ci > 0.0f)) return v3s(0.0f);  // a one-sided mirror seen from behind
+            // A one-sided mirror seen from behind: black, as Mitsuba's conductor. A twosided one
+            // never gets here from its back: make_vertex turned its frame toward the ray.
+            if (!(ci > 0.0f)) return v3s(0.0f);
             T *= fresnel_conductor(ci, v3_from4(m->eta), v3_from4(m->k)) * v3_from4(m->color);
 #endif
         } else {
