@@ -30,13 +30,15 @@ inline Receiver receiver_from_request(__global const SMSRequest* rq) {
 }
 
 typedef struct {
-    vec3 p;
+    vec3 p;          // directional light: the unit direction toward it (a point at infinity)
     vec3 n;          // area light: its normal; point light: unused (the chain decides)
-    vec3 radiance;   // area: radiance; point, spot: intensity (a spot's profile not applied)
+    vec3 radiance;   // area: radiance; point, spot: intensity (a spot's profile not applied);
+                     // directional: irradiance
     float weight;    // 1 / (pdf of choosing this light and this point), area measure for area lights
     int spot;        // a spot light's index, else -1: its profile depends on the chain's last
                      // segment, known only once a walk has solved the chain
     bool point;      // point or spot: a delta position
+    bool directional;  // a delta direction: chains end in the fixed direction p
     bool valid;
 } LightPoint;
 
@@ -74,6 +76,7 @@ inline bool sphere_cap_toward_chains(const SceneData* sc, int shape, float2 u, P
 SIMD_SAFE_INLINE LightPoint sms_light_point(const SceneData* sc, Rng* rng) {
     LightPoint lp;
     lp.valid = false;
+    lp.directional = false;
     lp.spot = -1;
     int nl = sc->consts->num_lights, ncaustic = 0;
     for (int i = 0; i < nl; ++i) ncaustic += (sc->lights[i].flags & LIGHT_CAUSTIC) ? 1 : 0;
@@ -92,11 +95,14 @@ SIMD_SAFE_INLINE LightPoint sms_light_point(const SceneData* sc, Rng* rng) {
     }
     __global const Light* L = &sc->lights[li];
     lp.radiance = v3_from4(L->radiance);
+    // A delta light is the whole light, chosen with probability 1 / ncaustic (an area light sets
+    // its point's normal and density below).
+    lp.n = v3s(0.0f);
+    lp.weight = (float)ncaustic;
+    lp.point = false;
 #ifdef HAS_POINT_LIGHT
     if (L->kind == LIGHT_POINT) {
         lp.p = v3_from4(L->position);
-        lp.n = v3s(0.0f);
-        lp.weight = (float)ncaustic;
         lp.point = true;
         lp.valid = true;
         return lp;
@@ -105,10 +111,16 @@ SIMD_SAFE_INLINE LightPoint sms_light_point(const SceneData* sc, Rng* rng) {
 #ifdef HAS_SPOT_LIGHT
     if (L->kind == LIGHT_SPOT) {
         lp.p = v3_from4(L->position);
-        lp.n = v3s(0.0f);
-        lp.weight = (float)ncaustic;
         lp.spot = li;
         lp.point = true;
+        lp.valid = true;
+        return lp;
+    }
+#endif
+#ifdef HAS_DIRECTIONAL_LIGHT
+    if (L->kind == LIGHT_DIRECTIONAL) {
+        lp.p = -v3_from4(L->direction);
+        lp.directional = true;
         lp.valid = true;
         return lp;
     }
@@ -196,10 +208,11 @@ inline bool vertex_has_normalmap(const SceneData* sc, int material) {
 #endif
 }
 
-// One manifold walk: trace the seed chain from x0 along `dir` (its first hit must be `caster`),
-// then the two-stage walk where casters carry normal maps, else a single walk. `seed_ok` tells
-// whether Newton started at all (a seed ray that misses the caster is not a walk).
-SIMD_SAFE_INLINE int sms_walk_from(const SceneData* sc, const Receiver* rc, vec3 dir, int caster, vec3 offset0, vec3 xl, const WalkConfig* wc,
+// One manifold walk toward the light point lp: trace the seed chain from x0 along `dir` (its
+// first hit must be `caster`), then the two-stage walk where casters carry normal maps, else a
+// single walk. `seed_ok` tells whether Newton started at all (a seed ray that misses the caster
+// is not a walk).
+SIMD_SAFE_INLINE int sms_walk_from(const SceneData* sc, const Receiver* rc, vec3 dir, int caster, vec3 offset0, const LightPoint* lp, const WalkConfig* wc,
                          bool use_twostage, Rng* rng, RS(Chain)* ch, int* st, bool* seed_ok) {
     RS(WalkParams) wp;
     wp.max_iterations = wc->max_iterations;
@@ -218,7 +231,7 @@ SIMD_SAFE_INLINE int sms_walk_from(const SceneData* sc, const Receiver* rc, vec3
     }
     spec.shapes[0] = caster;
     spec.offsets[0] = RS(r3_from3)(offset0);
-    rfloat3 x0 = RS(r3_from3)(rc->x0), rxl = RS(r3_from3)(xl);
+    rfloat3 x0 = RS(r3_from3)(rc->x0), rxl = RS(r3_from3)(lp->p);
     bool twostage = use_twostage && wc->twostage && vertex_has_normalmap(sc, sc->surf.shapes[caster].material);
     if (twostage) {
         spec.smoothing = 1.0f;
@@ -234,7 +247,7 @@ SIMD_SAFE_INLINE int sms_walk_from(const SceneData* sc, const Receiver* rc, vec3
     }
     int it = 0;
     if (twostage) {
-        e = RS(walk)(sc, x0, rc->ng0, rc->prim0, rxl, &spec, ch, &wp, &it);
+        e = RS(walk)(sc, x0, rc->ng0, rc->prim0, rxl, lp->directional, &spec, ch, &wp, &it);
         stat_add(st, SMS_STAT_WALKS_STAGE1, 1);
         stat_add(st, SMS_STAT_ITERATIONS_STAGE1, it);
         stat_add(st, SMS_STAT_ITERATIONS, it);
@@ -260,7 +273,7 @@ SIMD_SAFE_INLINE int sms_walk_from(const SceneData* sc, const Receiver* rc, vec3
         wp.known_k = wc->known->k;
         wp.known_n = wc->known->n;
     }
-    e = RS(walk)(sc, x0, rc->ng0, rc->prim0, rxl, &spec, ch, &wp, &it2);
+    e = RS(walk)(sc, x0, rc->ng0, rc->prim0, rxl, lp->directional, &spec, ch, &wp, &it2);
     stat_add(st, SMS_STAT_WALKS, 1);
     stat_add(st, SMS_STAT_WALKS_STAGE2, 1);
     stat_add(st, SMS_STAT_ITERATIONS_STAGE2, it2);
@@ -340,8 +353,9 @@ inline vec3 glossy_vertex_weight(const SceneData* sc, const RS(MVertex)* v, vec3
 
 // Specular throughput of the chain, evaluated in the direction the camera path travels: per
 // vertex the conductor's Fresnel reflectance, or a dielectric's (1 - F) with the eta_ti^2
-// radiance scaling of the path tracer's BSDF (bsdf/dielectric.h), so SMS and PT agree.
-SIMD_SAFE_INLINE vec3 chain_throughput(const SceneData* sc, const RS(Chain)* ch, vec3 x0, vec3 xl, const CasterOffset* co) {
+// radiance scaling of the path tracer's BSDF (bsdf/dielectric.h), so SMS and PT agree. wl: the
+// unit direction from the last vertex toward the light.
+SIMD_SAFE_INLINE vec3 chain_throughput(const SceneData* sc, const RS(Chain)* ch, vec3 x0, vec3 wl, const CasterOffset* co) {
     vec3 T = v3s(1.0f);
     for (int i = 0; i < ch->k; ++i) {
         const RS(MVertex)* v = &ch->v[i];
@@ -351,11 +365,11 @@ SIMD_SAFE_INLINE vec3 chain_throughput(const SceneData* sc, const RS(Chain)* ch,
 #ifdef SMS_GLOSSY_CASTERS
         if (i == 0 && co->rough) {
 #if MAX_CHAIN > 1
-            vec3 xn = ch->k == 1 ? xl : RS(r3_to_f3)(ch->v[1].p);
+            vec3 wo = ch->k == 1 ? wl : v3_normalize(RS(r3_to_f3)(ch->v[1].p) - p);
 #else
-            vec3 xn = xl;  // one-vertex chains only: v[1] does not exist
+            vec3 wo = wl;  // one-vertex chains only: v[1] does not exist
 #endif
-            T *= glossy_vertex_weight(sc, v, wi, v3_normalize(xn - p), co);
+            T *= glossy_vertex_weight(sc, v, wi, wo, co);
             continue;
         }
 #endif
@@ -379,6 +393,10 @@ SIMD_SAFE_INLINE vec3 chain_throughput(const SceneData* sc, const RS(Chain)* ch,
     return T;
 }
 
+// The reference's cap on the irradiance a directional light's single-scatter chain concentrates
+// at x0, in multiples of the light's own (its clamp of the directional geometric term).
+#define SMS_DIRECTIONAL_MAX_CONCENTRATION 10.0f
+
 // Contribution of a solved chain to the receiver, without the path throughput; 0 when the light
 // is occluded, faces away, or is a spot whose cone misses the chain's last segment. *clamped is
 // set when the geometry-term clamp applied.
@@ -390,10 +408,10 @@ SIMD_SAFE_INLINE vec3 sms_contribution(const SceneData* sc, const Receiver* rc, 
     const RS(MVertex)* last = &ch->v[ch->k - 1];
     vec3 pl = RS(r3_to_f3)(last->p);
     vec3 to_light = lp->p - pl;
-    float dist = v3_len(to_light);
-    vec3 wl = to_light * (1.0f / dist);
-    vec3 light_n = lp->point ? -wl : lp->n;
-    if (!lp->point && !(v3_dot(lp->n, wl) < 0.0f)) return v3s(0.0f);  // one-sided emitter
+    float dist = lp->directional ? INF_F : v3_len(to_light);
+    vec3 wl = lp->directional ? lp->p : to_light * (1.0f / dist);
+    vec3 light_n = lp->point ? -wl : lp->directional ? wl : lp->n;
+    if (!lp->point && !lp->directional && !(v3_dot(lp->n, wl) < 0.0f)) return v3s(0.0f);  // one-sided emitter
     vec3 radiance = lp->radiance;
 #ifdef HAS_SPOT_LIGHT
     if (lp->spot >= 0) {
@@ -406,10 +424,28 @@ SIMD_SAFE_INLINE vec3 sms_contribution(const SceneData* sc, const Receiver* rc, 
         *occluded = true;
         return v3s(0.0f);
     }
-    rfloat G = RS(geometry_term)(ch, RS(r3_from3)(rc->x0), RS(r3_from3)(lp->p), RS(r3_from3)(light_n), wc->halfvector, (rfloat)wc->min_seg);
+    rfloat G = RS(geometry_term)(ch, RS(r3_from3)(rc->x0), RS(r3_from3)(lp->p), lp->directional, RS(r3_from3)(light_n), wc->halfvector,
+                                 (rfloat)wc->min_seg);
     float g = (float)G;
     float g_full = g;
-    if (wc->clamp && ch->k == 1) {
+    vec3 d1 = v3_normalize(RS(r3_to_f3)(ch->v[0].p) - rc->x0);
+    if (wc->clamp && ch->k == 1 && lp->directional) {
+        // The reference's clamp for a directional light: the irradiance at x0 at most
+        // SMS_DIRECTIONAL_MAX_CONCENTRATION times the light's, i.e. the beam's cross-section over
+        // the receiver's area, |dA_perp / dA0| = G cos(theta_0) eta_0^2 / eta_light^2 (the
+        // radiance scaling between the media of x0 and of the light, conserved etendue).
+        const RS(MVertex)* v = &ch->v[0];
+        float media = 1.0f;
+        if (v->eta != RL(1.0)) {
+            float e2 = (float)(v->eta * v->eta);
+            media = v3_dot(RS(r3_to_f3)(v->gn), rc->x0 - RS(r3_to_f3)(v->p)) < 0.0f ? e2 : 1.0f / e2;
+        }
+        float per_g = m_abs(v3_dot(rc->frame0.n, d1)) * media;
+        if (g * per_g > SMS_DIRECTIONAL_MAX_CONCENTRATION) {
+            g = SMS_DIRECTIONAL_MAX_CONCENTRATION / per_g;
+            *clamped = true;
+        }
+    } else if (wc->clamp && ch->k == 1) {
         // The reference's variance clamp: |det dx1/dx2| <= 1 in orthonormal coordinates, of
         // single-scatter chains only, as in the reference (its multi-bounce code has the clamp
         // commented out). For a chain, bounding G by the receiver-to-first-vertex point term is no
@@ -430,10 +466,9 @@ SIMD_SAFE_INLINE vec3 sms_contribution(const SceneData* sc, const Receiver* rc, 
             *clamped = true;
         }
     }
-    vec3 d1 = v3_normalize(RS(r3_to_f3)(ch->v[0].p) - rc->x0);
     Material m0 = sc->materials[rc->material0];
     vec3 f0 = bsdf_eval(&m0, SCENE_BSDF_TABLES(sc), rc->base, rc->wi0_local, frame_to_local(rc->frame0, d1));
-    vec3 unit = f0 * chain_throughput(sc, ch, rc->x0, lp->p, co) * radiance;
+    vec3 unit = f0 * chain_throughput(sc, ch, rc->x0, wl, co) * radiance;
     if (*clamped) *removed = unit * ((g_full - g) * lp->weight);
     return unit * (g * lp->weight);
 }
@@ -479,20 +514,21 @@ SIMD_SAFE_INLINE vec3 solution_contribution(const SceneData* sc, const Receiver*
                                   const WalkConfig* wc, int* st, vec3* removed);
 
 // Start direction of a trial: toward a uniform area sample on the caster (SMS), or toward the
-// caster's bounding-box centre (conductors) / the light point (dielectrics) for MNEE (Hanika et al. 2015).
+// caster's bounding-box centre (conductors) / the light (dielectrics) for MNEE (Hanika et al. 2015).
 #ifdef MNEE
-inline vec3 mnee_target(__global const ShapeInfo* shp, const SceneData* sc, vec3 xl) {
+inline vec3 mnee_direction(__global const ShapeInfo* shp, const SceneData* sc, vec3 x0, const LightPoint* lp) {
     int kind = sc->materials[shp->material].kind;
     bool dielectric = kind == MAT_DIELECTRIC || kind == MAT_ROUGHDIELECTRIC;
-    return dielectric ? xl : (v3_from4(shp->bbox_min) + v3_from4(shp->bbox_max)) * 0.5f;
+    if (dielectric && lp->directional) return lp->p;
+    return v3_normalize((dielectric ? lp->p : (v3_from4(shp->bbox_min) + v3_from4(shp->bbox_max)) * 0.5f) - x0);
 }
 #endif
 
-inline vec3 trial_direction(const SceneData* sc, const Receiver* rc, int caster, vec3 xl, bool mnee, Rng* rng) {
+inline vec3 trial_direction(const SceneData* sc, const Receiver* rc, int caster, const LightPoint* lp, bool mnee, Rng* rng) {
     float2 u = rng_next2(rng);
     float ut = rng_next(rng);
 #ifdef MNEE
-    if (mnee) return v3_normalize(mnee_target(&sc->surf.shapes[caster], sc, xl) - rc->x0);
+    if (mnee) return mnee_direction(&sc->surf.shapes[caster], sc, rc->x0, lp);
 #endif
     return v3_normalize(sample_shape(sc, caster, u, ut).p - rc->x0);
 }

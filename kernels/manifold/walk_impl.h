@@ -1,8 +1,8 @@
 // The specular manifold walk (Zeltner et al. 2020; Jakob and Marschner 2012), in the precision
 // chosen by common/real.h: a chain of up to MAX_CHAIN specular vertices between a shading point
-// x0 and a fixed light point xl, Newton iterations on the per-vertex constraints with a
-// block-tridiagonal Jacobian, reprojection by re-tracing the chain from x0, and the generalized
-// geometry term of a solution. manifold/manifold.h includes this file once, in float or (with
+// x0 and a fixed light point xl (or, for a directional light, a fixed light direction), Newton
+// iterations on the per-vertex constraints with a block-tridiagonal Jacobian, reprojection by
+// re-tracing the chain from x0, and the generalized geometry term of a solution. manifold/manifold.h includes this file once, in float or (with
 // WALK_FP64) in double, after the differential geometry of that precision; no #pragma once.
 //
 // Constraint (Zeltner et al. 2020's angle form): the angle difference between the outgoing direction and the scattered
@@ -278,7 +278,9 @@ inline rfloat2 RS(dsph)(rfloat3 w, rfloat3 dw, rfloat3 ex, rfloat3 ey, rfloat3 e
 
 // Constraint of one vertex: value C and the 2x2 blocks with respect to the previous vertex (A),
 // itself (B) and the next (N). prev_dp / next_dp: the neighbours' position partials (zero for a
-// fixed endpoint). Returns a failure code (0 = fine).
+// fixed endpoint). next_dir: xn is no point but the unit direction toward a light at infinity
+// (a directional light): wo is fixed, so moving the vertex leaves it, and dpn_du / dpn_dv are
+// unit tangents of that direction (N = dC/d(direction)). Returns a failure code (0 = fine).
 #define WALK_OK 0
 #define WALK_MISSED 1
 #define WALK_SINGULAR 2
@@ -296,12 +298,12 @@ inline rfloat2 RS(dsph)(rfloat3 w, rfloat3 dw, rfloat3 ex, rfloat3 ey, rfloat3 e
 #define WALK_DUPLICATE 11
 
 SIMD_SAFE_INLINE int RS(vertex_constraint)(const RS(MVertex)* v, rfloat3 xp, rfloat3 dpp_du, rfloat3 dpp_dv, rfloat3 xn, rfloat3 dpn_du,
-                                 rfloat3 dpn_dv, bool halfvector, rfloat min_seg, rfloat2* C, rfloat4* A, rfloat4* B, rfloat4* N) {
-    rfloat3 dp = xp - v->p, dq = xn - v->p;
-    rfloat li = RS(rlen)(dp), lo = RS(rlen)(dq);
+                                 rfloat3 dpn_dv, bool next_dir, bool halfvector, rfloat min_seg, rfloat2* C, rfloat4* A, rfloat4* B, rfloat4* N) {
+    rfloat3 dp = xp - v->p, dq = next_dir ? xn : xn - v->p;
+    rfloat li = RS(rlen)(dp), lo = RS(rlen)(dq);  // a direction's lo is 1 to rounding
     // Nor has a segment within two ulps of the vertex's coordinates (far from the origin).
     min_seg = r_max(min_seg, RL(2.0) * R_EPS * RS(rmax_abs)(v->p));
-    if (!(li > min_seg) || !(lo > min_seg)) return WALK_DEGENERATE;
+    if (!(li > min_seg) || !(next_dir || lo > min_seg)) return WALK_DEGENERATE;
     rfloat3 wi = dp / li, wo = dq / lo;
     rfloat3 dm_du, dm_dv;
     rfloat3 m = RS(offset_normal)(v, &dm_du, &dm_dv);
@@ -310,8 +312,8 @@ SIMD_SAFE_INLINE int RS(vertex_constraint)(const RS(MVertex)* v, rfloat3 xp, rfl
     rfloat3 z = (rfloat3)(RL(0.0));
     dwi[0] = -(v->dp_du - wi * RS(rdot)(wi, v->dp_du)) / li;
     dwi[1] = -(v->dp_dv - wi * RS(rdot)(wi, v->dp_dv)) / li;
-    dwo[0] = -(v->dp_du - wo * RS(rdot)(wo, v->dp_du)) / lo;
-    dwo[1] = -(v->dp_dv - wo * RS(rdot)(wo, v->dp_dv)) / lo;
+    dwo[0] = next_dir ? z : -(v->dp_du - wo * RS(rdot)(wo, v->dp_du)) / lo;
+    dwo[1] = next_dir ? z : -(v->dp_dv - wo * RS(rdot)(wo, v->dp_dv)) / lo;
     dwi[2] = (dpp_du - wi * RS(rdot)(wi, dpp_du)) / li;
     dwi[3] = (dpp_dv - wi * RS(rdot)(wi, dpp_dv)) / li;
     dwo[2] = z;
@@ -367,14 +369,15 @@ SIMD_SAFE_INLINE int RS(vertex_constraint)(const RS(MVertex)* v, rfloat3 xp, rfl
 }
 
 // Constraints of the whole chain x0 -> v[0..k) -> xl. light_du/light_dv: tangents of the light
-// point when its derivative block is wanted (geometry term), else zero.
+// point when its derivative block is wanted (geometry term), else zero. xl_dir: xl is the unit
+// direction toward a directional light (then light_du/light_dv are unit tangents of it).
 typedef struct {
     rfloat2 C[MAX_CHAIN];
     rfloat4 A[MAX_CHAIN], B[MAX_CHAIN], N[MAX_CHAIN];
 } RS(ChainSystem);
 
-SIMD_SAFE_INLINE int RS(chain_system)(const RS(Chain)* ch, rfloat3 x0, rfloat3 xl, rfloat3 light_du, rfloat3 light_dv, bool halfvector, rfloat min_seg,
-                            RS(ChainSystem)* sys) {
+SIMD_SAFE_INLINE int RS(chain_system)(const RS(Chain)* ch, rfloat3 x0, rfloat3 xl, bool xl_dir, rfloat3 light_du, rfloat3 light_dv, bool halfvector,
+                            rfloat min_seg, RS(ChainSystem)* sys) {
     rfloat3 z = (rfloat3)(RL(0.0));
     for (int i = 0; i < ch->k; ++i) {
         const RS(MVertex)* v = &ch->v[i];
@@ -383,7 +386,7 @@ SIMD_SAFE_INLINE int RS(chain_system)(const RS(Chain)* ch, rfloat3 x0, rfloat3 x
         bool last = i == ch->k - 1;
         rfloat3 xn = last ? xl : ch->v[i + 1].p;
         rfloat3 ndu = last ? light_du : ch->v[i + 1].dp_du, ndv = last ? light_dv : ch->v[i + 1].dp_dv;
-        int err = RS(vertex_constraint)(v, xp, pdu, pdv, xn, ndu, ndv, halfvector, min_seg, &sys->C[i], &sys->A[i], &sys->B[i], &sys->N[i]);
+        int err = RS(vertex_constraint)(v, xp, pdu, pdv, xn, ndu, ndv, last && xl_dir, halfvector, min_seg, &sys->C[i], &sys->A[i], &sys->B[i], &sys->N[i]);
         if (err != WALK_OK) return err;
     }
     return WALK_OK;
@@ -474,14 +477,16 @@ typedef struct {
 // within WALK_ROOT_ULPS ulps of the vertex's coordinates of its tangent plane is on neither side
 // as far as the positions tell (far from the origin a grazing segment's side is rounding), and
 // does not decide.
-SIMD_SAFE_INLINE bool RS(event_types_ok)(const RS(Chain)* ch, rfloat3 x0, rfloat3 xl) {
+SIMD_SAFE_INLINE bool RS(event_types_ok)(const RS(Chain)* ch, rfloat3 x0, rfloat3 xl, bool xl_dir) {
     for (int i = 0; i < ch->k; ++i) {
         const RS(MVertex)* v = &ch->v[i];
         rfloat3 xp = i == 0 ? x0 : ch->v[i - 1].p;
+        bool to_dir = xl_dir && i == ch->k - 1;
         rfloat3 xn = i == ch->k - 1 ? xl : ch->v[i + 1].p;
-        rfloat a = RS(rdot)(v->gn, xp - v->p), b = RS(rdot)(v->gn, xn - v->p);
+        rfloat a = RS(rdot)(v->gn, xp - v->p), b = RS(rdot)(v->gn, to_dir ? xn : xn - v->p);
         rfloat res = WALK_ROOT_ULPS * R_EPS * RS(rmax_abs)(v->p);
-        if (!(r_abs(a) > res) || !(r_abs(b) > res)) continue;
+        // A light direction is no position: its side is rounding only within the ulps of a unit vector.
+        if (!(r_abs(a) > res) || !(r_abs(b) > (to_dir ? WALK_ROOT_ULPS * R_EPS : res))) continue;
         bool refracts = a * b < RL(0.0);
         if (refracts != (v->eta != RL(1.0))) return false;
     }
@@ -541,15 +546,15 @@ SIMD_SAFE_INLINE bool RS(converged)(const RS(ChainSystem)* sys, int k, rfloat th
     return true;
 }
 
-// Newton walk on the chain `ch` (traced from x0 by the caller) toward the light point xl. The
-// step moves the first vertex in its (u, v) parameters; reprojection re-traces the whole chain
-// from x0, so the shapes stay those of the start chain. A failed reprojection halves the step
-// (one iteration each); a successful one lets it grow back. Convergence is tested before every
-// step, so a start that already satisfies the constraints succeeds with zero iterations, and
-// after the last allowed step; a Newton step below the resolution of the positions, once
-// taken, is convergence too (WALK_RESOLUTION_ULPS). Returns a WALK_* cause; *iterations
-// counts the steps tried.
-SIMD_SAFE_INLINE int RS(walk)(const SceneData* sc, rfloat3 x0, vec3 x0_ng, int x0_prim, rfloat3 xl, RS(ChainSpec)* spec, RS(Chain)* ch,
+// Newton walk on the chain `ch` (traced from x0 by the caller) toward the light point xl (xl_dir:
+// the light direction xl). The step moves the first vertex in its (u, v) parameters; reprojection
+// re-traces the whole chain from x0, so the shapes stay those of the start chain. A failed
+// reprojection halves the step (one iteration each); a successful one lets it grow back.
+// Convergence is tested before every step, so a start that already satisfies the constraints
+// succeeds with zero iterations, and after the last allowed step; a Newton step below the
+// resolution of the positions, once taken, is convergence too (WALK_RESOLUTION_ULPS). Returns a
+// WALK_* cause; *iterations counts the steps tried.
+SIMD_SAFE_INLINE int RS(walk)(const SceneData* sc, rfloat3 x0, vec3 x0_ng, int x0_prim, rfloat3 xl, bool xl_dir, RS(ChainSpec)* spec, RS(Chain)* ch,
                     const RS(WalkParams)* wp, int* iterations) {
     rfloat3 z = (rfloat3)(RL(0.0));
     spec->k = ch->k;
@@ -560,9 +565,9 @@ SIMD_SAFE_INLINE int RS(walk)(const SceneData* sc, rfloat3 x0, vec3 x0_ng, int x
     RS(ChainSystem) sys;
     for (;;) {
         *iterations = it;
-        int err = RS(chain_system)(ch, x0, xl, z, z, wp->halfvector, wp->min_seg, &sys);
+        int err = RS(chain_system)(ch, x0, xl, xl_dir, z, z, wp->halfvector, wp->min_seg, &sys);
         if (err != WALK_OK) return err;
-        if (at_resolution) return RS(event_types_ok)(ch, x0, xl) ? WALK_OK : WALK_WRONG_EVENT;
+        if (at_resolution) return RS(event_types_ok)(ch, x0, xl, xl_dir) ? WALK_OK : WALK_WRONG_EVENT;
         bool small = RS(converged)(&sys, ch->k, wp->threshold);
         if (!small && it >= wp->max_iterations) return WALK_BUDGET;
         rfloat2 dx[MAX_CHAIN];
@@ -573,7 +578,7 @@ SIMD_SAFE_INLINE int RS(walk)(const SceneData* sc, rfloat3 x0, vec3 x0_ng, int x
         // multiplies the (large) contribution there.
         if (small && RS(step_within_threshold)(ch, x0, dx, wp->threshold)) {
             ch->root = ch->v[0].p - (ch->v[0].dp_du * dx[0].x + ch->v[0].dp_dv * dx[0].y);
-            return RS(event_types_ok)(ch, x0, xl) ? WALK_OK : WALK_WRONG_EVENT;
+            return RS(event_types_ok)(ch, x0, xl, xl_dir) ? WALK_OK : WALK_WRONG_EVENT;
         }
         if (RS(predicts_known)(ch, x0, dx, wp)) return WALK_DUPLICATE;
         if (it >= wp->max_iterations) return small ? WALK_SINGULAR : WALK_BUDGET;
@@ -615,11 +620,16 @@ inline void RS(tangents)(rfloat3 n, rfloat3* a, rfloat3* b) {
 // from the implicit function theorem on the chain's constraints (any constraint with the same
 // solutions gives the same derivative). light_n: the light's normal (area light), or the
 // direction from a point light toward the chain. Returns 0 where the system is singular.
-SIMD_SAFE_INLINE rfloat RS(geometry_term)(const RS(Chain)* ch, rfloat3 x0, rfloat3 xl, rfloat3 light_n, bool halfvector, rfloat min_seg) {
+// xl_dir: xl is the unit direction toward a directional light (light_n the same axis), and the
+// term is |cos theta_1| / |x0 - x1|^2 * |det(dx1/dw)|, w in orthonormal coordinates of the
+// sphere of directions at xl: a point light at distance D in the direction xl with intensity
+// E D^2 has dx1/dxl = dx1/dw / D, so this is the limit of its term times D^2, to be weighed by
+// the irradiance E.
+SIMD_SAFE_INLINE rfloat RS(geometry_term)(const RS(Chain)* ch, rfloat3 x0, rfloat3 xl, bool xl_dir, rfloat3 light_n, bool halfvector, rfloat min_seg) {
     rfloat3 e1, e2;
     RS(tangents)(light_n, &e1, &e2);
     RS(ChainSystem) sys;
-    if (RS(chain_system)(ch, x0, xl, e1, e2, halfvector, min_seg, &sys) != WALK_OK) return RL(0.0);
+    if (RS(chain_system)(ch, x0, xl, xl_dir, e1, e2, halfvector, min_seg, &sys) != WALK_OK) return RL(0.0);
     int k = ch->k;
     rfloat2 r[MAX_CHAIN], y0[MAX_CHAIN], y1[MAX_CHAIN];
     for (int i = 0; i < k; ++i) r[i] = (rfloat2)(RL(0.0));

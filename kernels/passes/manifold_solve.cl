@@ -21,7 +21,16 @@ __kernel void manifold_solve(SCENE_ARGS, __global const float4* shading_points, 
     rc.ng0 = v3s(0.0f);
     rc.prim0 = -1;
     rc.depth0 = 0;
-    vec3 xl = v3_from4(light_points[gid]);
+    // The API's light points are points (a point light's walk).
+    LightPoint lp;
+    lp.p = v3_from4(light_points[gid]);
+    lp.n = v3s(0.0f);
+    lp.radiance = v3s(0.0f);
+    lp.weight = 1.0f;
+    lp.spot = -1;
+    lp.point = true;
+    lp.directional = false;
+    lp.valid = true;
     vec3 target;
     if (init_mode == INIT_PRIMARY) {
         float4 u = init[gid];
@@ -49,7 +58,7 @@ __kernel void manifold_solve(SCENE_ARGS, __global const float4* shading_points, 
     Rng rng = rng_make((uint)gid, 0u, 0x51ed270bu);
     RS(Chain) ch;
     bool seed_ok;
-    int e = sms_walk_from(&sc, &rc, dir, caster, v3(0.0f, 0.0f, 1.0f), xl, &wc, true, &rng, &ch, st, &seed_ok);
+    int e = sms_walk_from(&sc, &rc, dir, caster, v3(0.0f, 0.0f, 1.0f), &lp, &wc, true, &rng, &ch, st, &seed_ok);
     for (int i = 0; i < MAX_CHAIN; ++i) {
         vec3 p = i < ch.k ? RS(r3_to_f3)(ch.v[i].p) : v3s(NAN);
         out_vertices[gid * MAX_CHAIN + i] = v4_from3(p, 0.0f);
@@ -93,7 +102,7 @@ __kernel void manifold_eval(SCENE_ARGS, __global const float4* shading_points, _
     RS(ChainSystem) sys;
     rfloat3 z = (rfloat3)(RL(0.0));
     if (err == WALK_OK)
-        err = RS(chain_system)(&ch, RS(r3_from3)(v3_from4(shading_points[gid])), RS(r3_from3)(v3_from4(light_points[gid])), z, z, halfvector != 0,
+        err = RS(chain_system)(&ch, RS(r3_from3)(v3_from4(shading_points[gid])), RS(r3_from3)(v3_from4(light_points[gid])), false, z, z, halfvector != 0,
                                WALK_MIN_SEGMENT_REL * (rfloat)sc.consts->scene_radius, &sys);
     out_err[gid] = err;
     for (int i = 0; i < k; ++i) {

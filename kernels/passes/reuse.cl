@@ -143,8 +143,8 @@ __kernel void reuse_record(SCENE_ARGS, __global const SMSRequest* requests, int 
             for (int m = 0; m < cfg->trials; ++m) {
                 RS(Chain) ch;
                 bool seed_ok;
-                vec3 d0 = trial_direction(&sc, &rc, c, lp.p, false, &rng);
-                if (sms_walk_from(&sc, &rc, d0, c, co.m, lp.p, &wc, true, &rng, &ch, st, &seed_ok) != WALK_OK) continue;
+                vec3 d0 = trial_direction(&sc, &rc, c, &lp, false, &rng);
+                if (sms_walk_from(&sc, &rc, d0, c, co.m, &lp, &wc, true, &rng, &ch, st, &seed_ok) != WALK_OK) continue;
                 float4 rec = v4_from3(RS(r3_to_f3)(ch.root), as_float(rec_pack(c, rc.depth0, ch.k, 0)));
                 if (!record_list_add(list, &nrec, REUSE_SCRATCH, rec, anchor, dedup_threshold)) dropped += 1;
             }
@@ -176,7 +176,7 @@ __kernel void reuse_record(SCENE_ARGS, __global const SMSRequest* requests, int 
             vec3 d0 = v3_normalize(v3_from4(rec) - anchor_rc[q].x0);
             RS(Chain) ch;
             bool seed_ok;
-            if (sms_walk_from(&sc, &anchor_rc[q], d0, c, co.m, anchor_lp[q].p, &resolve, false, &rng, &ch, st, &seed_ok) != WALK_OK) continue;
+            if (sms_walk_from(&sc, &anchor_rc[q], d0, c, co.m, &anchor_lp[q], &resolve, false, &rng, &ch, st, &seed_ok) != WALK_OK) continue;
             float4 solved = v4_from3(RS(r3_to_f3)(ch.root), as_float(rec_pack(c, rec_depth(rec), ch.k, age)));
             if (!record_list_add(list, &nrec, REUSE_SCRATCH, solved, anchor_p[q], dedup_threshold)) dropped += 1;
         }
@@ -289,9 +289,9 @@ __kernel void reuse_pass(SCENE_ARGS, __global const SMSRequest* requests, int sl
             CasterOffset co = offsets_drawn[o];
             RS(Chain) ch;
             bool seed_ok;
-            vec3 d0 = recorded ? v3_from4(starts[j]) : trial_direction(&sc, &rc, c, lp.p, false, &rng);
+            vec3 d0 = recorded ? v3_from4(starts[j]) : trial_direction(&sc, &rc, c, &lp, false, &rng);
             int walks0 = st[SMS_STAT_WALKS], it0 = st[SMS_STAT_ITERATIONS];
-            int e = sms_walk_from(&sc, &rc, d0, c, co.m, lp.p, recorded ? &wc : &explore, !recorded, &rng, &ch, st, &seed_ok);
+            int e = sms_walk_from(&sc, &rc, d0, c, co.m, &lp, recorded ? &wc : &explore, !recorded, &rng, &ch, st, &seed_ok);
             if (!recorded) {
                 stat_add(st, SMS_STAT_EXPLORE_WALKS, st[SMS_STAT_WALKS] - walks0);
                 stat_add(st, SMS_STAT_EXPLORE_ITERATIONS, st[SMS_STAT_ITERATIONS] - it0);

@@ -15,8 +15,8 @@ SIMD_SAFE_INLINE vec3 estimate_biased(const SceneData* sc, const Receiver* rc, i
     for (int m = 0; m < trials; ++m) {
         RS(Chain) ch;
         bool seed_ok;
-        vec3 d0 = trial_direction(sc, rc, caster, lp->p, mnee, rng);
-        if (sms_walk_from(sc, rc, d0, caster, co.m, lp->p, wc, true, rng, &ch, st, &seed_ok) != WALK_OK) continue;
+        vec3 d0 = trial_direction(sc, rc, caster, lp, mnee, rng);
+        if (sms_walk_from(sc, rc, d0, caster, co.m, lp, wc, true, rng, &ch, st, &seed_ok) != WALK_OK) continue;
         if (!solution_set_add(&set, chain_direction(rc, &ch), ch.k, wc->uniqueness, chain_resolution(rc, &ch))) continue;
         vec3 r;
         sum += solution_contribution(sc, rc, &ch, lp, &co, wc, st, &r);
@@ -54,8 +54,8 @@ SIMD_SAFE_INLINE vec3 estimate_unbiased(const SceneData* sc, const Receiver* rc,
     CasterOffset co = caster_offset(sc, caster, rng);
     RS(Chain) ch;
     bool seed_ok;
-    vec3 d0 = trial_direction(sc, rc, caster, lp->p, false, rng);
-    if (sms_walk_from(sc, rc, d0, caster, co.m, lp->p, wc, true, rng, &ch, st, &seed_ok) != WALK_OK) return v3s(0.0f);
+    vec3 d0 = trial_direction(sc, rc, caster, lp, false, rng);
+    if (sms_walk_from(sc, rc, d0, caster, co.m, lp, wc, true, rng, &ch, st, &seed_ok) != WALK_OK) return v3s(0.0f);
     vec3 r;
     vec3 c = solution_contribution(sc, rc, &ch, lp, &co, wc, st, &r);
     if (v3_is_black(c)) return c;
@@ -64,8 +64,8 @@ SIMD_SAFE_INLINE vec3 estimate_unbiased(const SceneData* sc, const Receiver* rc,
     int k = ch.k;
     for (int n = 1; n <= max_trials; ++n) {
         RS(Chain) tr;
-        vec3 dt = trial_direction(sc, rc, caster, lp->p, false, rng);
-        if (sms_walk_from(sc, rc, dt, caster, co.m, lp->p, wc, true, rng, &tr, st, &seed_ok) == WALK_OK && same_root(chain_direction(rc, &tr), tr.k, d, k, wc, res)) {
+        vec3 dt = trial_direction(sc, rc, caster, lp, false, rng);
+        if (sms_walk_from(sc, rc, dt, caster, co.m, lp, wc, true, rng, &tr, st, &seed_ok) == WALK_OK && same_root(chain_direction(rc, &tr), tr.k, d, k, wc, res)) {
             *removed += r * (float)n;
             return c * (float)n;
         }

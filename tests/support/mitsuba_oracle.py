@@ -20,17 +20,18 @@ def render_mitsuba(path, spp: int, seed: int, **params):
     return _render_mitsuba(path, spp, seed, w, h)
 
 
-def scene_header(width: int, height: int, fov: float, lookat: str) -> str:
-    """The opening of a small test scene for both renderers: a path integrator (depth 6), a
-    perspective camera looking as `lookat` says, a box-filtered film; spp is the `$spp` default."""
+def scene_header(width: int, height: int, fov: float, lookat: str, up: str = "0, 1, 0", max_depth: int = 6, integrator: str = "path") -> str:
+    """The opening of a small test scene for both renderers: an integrator (Mitsuba's path tracer,
+    depth 6, unless told), a perspective camera looking as `lookat` and `up` say, a box-filtered
+    film; spp is the `$spp` default."""
     return f"""<scene version="3.0.0">
     <default name="width" value="{width}"/>
     <default name="height" value="{height}"/>
     <default name="spp" value="16"/>
-    <integrator type="path"><integer name="max_depth" value="6"/></integrator>
+    <integrator type="{integrator}"><integer name="max_depth" value="{max_depth}"/></integrator>
     <sensor type="perspective">
         <float name="fov" value="{fov}"/>
-        <transform name="to_world"><lookat {lookat} up="0, 1, 0"/></transform>
+        <transform name="to_world"><lookat {lookat} up="{up}"/></transform>
         <sampler type="independent"><integer name="sample_count" value="$spp"/></sampler>
         <film type="hdrfilm">
             <integer name="width" value="$width"/><integer name="height" value="$height"/>

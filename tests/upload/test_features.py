@@ -121,7 +121,7 @@ MARKERS = [
     (sms_only(lambda d: "REUSE" not in d), r"__kernel void sms_pass\b"),
     (sms_only(lambda d: "REUSE" not in d and "SMS_UNBIASED" not in d), r"\bestimate_biased\b"),
     (any_of("SMS_UNBIASED"), r"\bestimate_unbiased\b"),
-    (any_of("MNEE"), r"\bmnee_target\b"),
+    (any_of("MNEE"), r"\bmnee_direction\b"),
     # what the geometry clamp removed goes to a layer only with the caustics layer
     (sms_only(any_of("CAUSTICS_LAYER")), r"\bout_clamped\b"),
     # render.outliers=reweight's cascade buffers
