@@ -97,7 +97,7 @@ SMS_SCENE = PLASTIC_SMS_SCENE.replace(PLASTIC_FLOOR, BUMPED_FLOOR)
 @pytest.mark.parametrize("method", ["sms", "sms-unbiased", "mnee", "reuse"])
 def test_sms_caustic_on_a_bump_mapped_floor_agrees_with_mitsuba(tmp_path, cl_device, method):
     pytest.importorskip("mitsuba")
-    from mitsuba_oracle import agreement, region_ratio, render_mitsuba
+    from mitsuba_oracle import agreement, region_means, render_mitsuba
 
     from causticl.rendering.engine import render
     from causticl.scene import load_scene
@@ -115,7 +115,7 @@ def test_sms_caustic_on_a_bump_mapped_floor_agrees_with_mitsuba(tmp_path, cl_dev
     mask = caustic > 0.25 * caustic.max()
     assert mask.sum() >= 10
     a = agreement(ours, theirs, block=2)
-    mean_a, mean_b, se = region_ratio(ours, theirs, mask)
+    mean_a, mean_b, se = region_means(ours, theirs, mask)
     print(f"bumpmap {method}: image ratio {a['mean_a'] / a['mean_b']:.4f} (se {a['mean_se'] / a['mean_b']:.4f}), max |z| {a['max_abs_z']:.2f} "
           f"< {a['threshold']:.2f}; caustic ({mask.sum()} pixels) ratio {mean_a / mean_b:.4f} (se {se / mean_b:.4f})")
     assert a["max_abs_z"] < a["threshold"], a

@@ -52,7 +52,7 @@ def panel_scene(twosided: bool = True) -> str:
 
 def test_every_twosided_kind_seen_from_the_back_agrees_with_mitsuba(tmp_path, cl_device):
     pytest.importorskip("mitsuba")
-    from mitsuba_oracle import assert_agrees, pt_agreement, region_ratio, render_mitsuba
+    from mitsuba_oracle import assert_agrees, pt_agreement, region_means, render_mitsuba
 
     path = write(tmp_path, "twosided.xml", panel_scene())
     assert [m.twosided for m in load_scene(path).materials[:5]] == [True] * 5
@@ -64,7 +64,7 @@ def test_every_twosided_kind_seen_from_the_back_agrees_with_mitsuba(tmp_path, cl
     for i, kind in enumerate(PANELS):
         mask = np.zeros((H, W), bool)
         mask[3:11, i * W // 5 + 3:(i + 1) * W // 5 - 3] = True
-        mean_a, mean_b, se = region_ratio(ours, theirs, mask)
+        mean_a, mean_b, se = region_means(ours, theirs, mask)
         dark = one_sided.mean(axis=-1)[mask].mean()
         print(f"  {kind}: causticl {mean_a:.4f}, Mitsuba {mean_b:.4f}, ratio {mean_a / mean_b:.4f} (se {se / mean_b:.4f}); one-sided {dark:.4f}")
         assert mean_b > 2.0 * dark, kind  # the panel's back is lit only through twosided

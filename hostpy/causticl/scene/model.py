@@ -165,10 +165,14 @@ class Material:
 
 @dataclass
 class Emitter:
-    """kind: area (attached to a shape) | point | spot | directional | constant (environment).
+    """kind: area (attached to a shape) | point | spot | directional | constant (environment) |
+    envmap (environment).
 
     A spot (Mitsuba 3's) is a point light whose intensity is full within `beam_width` degrees of
     its axis `direction` and falls linearly in angle to 0 at `cutoff_angle` degrees.
+    An envmap (Mitsuba 3's) is a lat-long image of the radiance arriving from each direction:
+    `data` (H, W, 3) linear RGB, row 0 toward the map's +y, or `filename` to read it from, times
+    `scale`, turned by the rotation of `to_world` (its translation is ignored, as in Mitsuba).
     """
 
     kind: str
@@ -183,6 +187,10 @@ class Emitter:
     caustic: bool | None = None  # SMS samples it (caustic_emitter_single or _multi); None = inferred
     caustic_multi: bool | None = None  # caustic_emitter_multi: flagged for multi-bounce chains (implies caustic)
     name: str = ""
+    filename: str | None = None  # envmap: its image file (resolved path)
+    data: np.ndarray | None = None  # envmap: (H, W, 3) linear radiance, read from `filename` when None
+    scale: float = 1.0  # envmap: factor on the image's values
+    to_world: np.ndarray = field(default_factory=lambda: np.eye(4))  # envmap: its rotation turns the map
 
 
 @dataclass
@@ -302,6 +310,13 @@ class SMSParams:
 CLAMPED_METHODS = ("sms", "reuse", "mnee")
 
 
+# Reuse ranges move by half a range on odd samples, within aligned regions of this many ranges a
+# side that every tile holds whole: records spread across the ranges' borders, and the image does
+# not depend on the tiling. 8 lets plane's records reach 16 pixels; a region of the whole image
+# finds 1 % more of its energy at 16 spp and nothing more by 256.
+REUSE_REGION_RANGES = 8
+
+
 @dataclass
 class ReuseParams:
     phase1_spp: int = 2
@@ -325,8 +340,15 @@ class ReuseParams:
     # Fresh biased-SMS trials per caster and phase-2 request, in expectation (a fraction is a
     # Bernoulli trial): what finds the solutions no record of the range leads to yet.
     explore_rate: float = 0.25
-    # Records one pixel keeps (its share of the record pool).
-    max_records: int = 32
+    # Records one pixel keeps (its share of the record pool). A pixel of plane at 64x36 sees
+    # about a hundred solutions across its footprint: at 32 records, 256 spp found 0.83 of the
+    # energy of biased SMS with 1024 trials; at 128, 0.94 (0.99 with ranges that move).
+    max_records: int = 128
+
+    @property
+    def region(self) -> int:
+        """Side in pixels of the aligned regions that reuse ranges never leave."""
+        return int(self.size) * REUSE_REGION_RANGES
 
 
 @dataclass

@@ -10,14 +10,12 @@ from __future__ import annotations
 
 import numpy as np
 
+from causticl.imageio import LINEAR_IMAGE_SUFFIXES
 from causticl.scene import ior as ior_tables
 from causticl.scene import model
 from causticl.scene import transform as tf
 from causticl.scene.checks import bumpmap_problem, gray_texture, roughplastic_problem
 from causticl.scene.formats.mitsuba_tree import Node, Props
-
-LINEAR_IMAGE_SUFFIXES = (".exr", ".hdr", ".pfm")
-
 
 class MaterialBuilder:
     """The BSDF builders of SceneBuilder: they read its doc, ctx and scene, and share BSDFs that
