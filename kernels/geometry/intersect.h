@@ -162,6 +162,12 @@ inline void tri_packet_closest(__global const float4* pk, const TriRay* r, int s
 // far side); the hit it leaves, at t ~ 0, is rejected by requiring t |d| > SKIP_REHIT_REL * r.
 // A chord this short belongs to a ray within 5e-5 rad of grazing, where missing it is harmless.
 #define SKIP_REHIT_REL 1e-4f
+// ... and by at least SKIP_REHIT_ULPS ulps of the origin's largest coordinate: the origin (a
+// hit_position, not offset: geometry/ray.h) lies within sqrt(3) ulps of the surface, so the hit it
+// leaves is within sqrt(3) ulps / sin(angle to the tangent plane) along the ray; 32 ulps reject it
+// beyond 3.1 degrees of grazing. Far from the world origin this bound is the larger one (a ring of
+// radius 8 at 1e5: 0.5 against 8e-4), and the chords it gives up are within 2 degrees of grazing.
+#define SKIP_REHIT_ULPS 32.0f
 
 #if defined(HAS_SPHERE) || defined(HAS_CYLINDER)
 inline bool quadric_roots(vec3 f, vec3 d, float r, float* t_lo, float* t_hi) {
@@ -181,8 +187,8 @@ inline bool quadric_roots(vec3 f, vec3 d, float r, float* t_lo, float* t_hi) {
     return true;
 }
 
-inline float quadric_tmin(float r, vec3 d, bool leaving) {
-    return leaving ? SKIP_REHIT_REL * r / m_sqrt(v3_dot(d, d)) : 0.0f;
+inline float quadric_tmin(float r, vec3 o, vec3 d, bool leaving) {
+    return leaving ? m_max(SKIP_REHIT_REL * r, SKIP_REHIT_ULPS * FLT_EPSILON * v3_max_abs(o)) / m_sqrt(v3_dot(d, d)) : 0.0f;
 }
 
 #endif

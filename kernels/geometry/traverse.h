@@ -171,12 +171,12 @@ inline float analytic_leaf_test(const Geometry* g, int id, vec3 o, vec3 d, float
 #endif
 #ifdef HAS_SPHERE
         case SHAPE_SPHERE:
-            hit = sphere_intersect(a, o, d, quadric_tmin(a->center.w, d, prim == skip_prim), t_max, &t);
+            hit = sphere_intersect(a, o, d, quadric_tmin(a->center.w, o, d, prim == skip_prim), t_max, &t);
             break;
 #endif
 #ifdef HAS_CYLINDER
         case SHAPE_CYLINDER:
-            hit = cylinder_intersect(a, o, d, quadric_tmin(a->center.w, d, prim == skip_prim), t_max, &t);
+            hit = cylinder_intersect(a, o, d, quadric_tmin(a->center.w, o, d, prim == skip_prim), t_max, &t);
             break;
 #endif
         default:
@@ -376,7 +376,7 @@ inline vec3 hit_geometric_normal(const Geometry* g, const Hit* h, vec3 o, vec3 d
 // Hit point computed from the surface rather than o + t d, whose error grows with |o| and t:
 // barycentric interpolation for triangles, local coordinates for rectangles and disks, projection
 // onto the surface for spheres and cylinders. Its error is a few ulps of max |p|, which is what
-// offset_ray_origin (kernels/geometry/ray.h) covers.
+// spawn_ray_origin (kernels/geometry/ray.h) and the quadrics' re-hit bound cover.
 inline vec3 hit_position(const Geometry* g, const Hit* h, vec3 o, vec3 d) {
 #ifdef HAS_TRIANGLES
     if (h->prim < g->num_tris) {

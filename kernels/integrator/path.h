@@ -210,7 +210,7 @@ SIMD_SAFE_INLINE PathResult trace_path(const SceneData* sc, vec3 o, vec3 d, Rng*
             if (rng_next(rng) >= q) break;
             beta *= 1.0f / q;
         }
-        o = offset_ray_origin(sh.p, sh.ng, wo_world);
+        o = spawn_ray_origin(sc->geom.num_tris, sh.prim, sh.p, sh.ng, wo_world, RAY_OFFSET_REL);
         d = wo_world;
         skip = sh.prim;
     }

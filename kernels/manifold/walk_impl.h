@@ -43,7 +43,7 @@
 // casters (2^-20 of 1e5 is 0.12 units: rays aimed below a ring's rim passed over it, and float64
 // walks lost 5 % of the caustic at 1e5). Float64 walks compute their vertices in double and need
 // only clear the float32 traversal's few-ulp error: 2^-22 (2 to 4 ulps); float32 walks keep the
-// rays' common RAY_OFFSET_REL.
+// rays' common RAY_OFFSET_REL. Only rays leaving a triangle are offset (spawn_ray_origin).
 #undef WALK_RAY_OFFSET_REL
 #ifdef REAL_DOUBLE
 #define WALK_RAY_OFFSET_REL 0x1p-22f
@@ -427,7 +427,7 @@ inline bool RS(is_chain_shape)(const SceneData* sc, int shape, int index) {
 SIMD_SAFE_INLINE int RS(trace_chain)(const SceneData* sc, rfloat3 x0, vec3 x0_ng, int x0_prim, rfloat3 dir, const RS(ChainSpec)* spec, RS(Chain)* ch) {
     bool seeding = spec->k == 0;
     int want = seeding ? MAX_CHAIN : spec->k;
-    float3 of = offset_ray_origin_rel(RS(r3_to_f3)(x0), x0_ng, RS(r3_to_f3)(dir), WALK_RAY_OFFSET_REL);
+    float3 of = spawn_ray_origin(sc->geom.num_tris, x0_prim, RS(r3_to_f3)(x0), x0_ng, RS(r3_to_f3)(dir), WALK_RAY_OFFSET_REL);
     rfloat3 origin = x0;  // the true origin of the current segment (of is its offset copy)
     int skip = x0_prim;
     ch->k = 0;
@@ -449,7 +449,7 @@ SIMD_SAFE_INLINE int RS(trace_chain)(const SceneData* sc, rfloat3 x0, vec3 x0_ng
         rfloat3 m = RS(offset_normal)(v, &dm_du, &dm_dv);
         if (!RS(scatter)(-dir, m, v->eta, z, z, &nd, &tmp)) return seeding ? WALK_OK : WALK_TIR;
         dir = RS(rnormalize)(nd);
-        of = offset_ray_origin_rel(RS(r3_to_f3)(v->p), RS(r3_to_f3)(v->gn), RS(r3_to_f3)(dir), WALK_RAY_OFFSET_REL);
+        of = spawn_ray_origin(sc->geom.num_tris, v->prim, RS(r3_to_f3)(v->p), RS(r3_to_f3)(v->gn), RS(r3_to_f3)(dir), WALK_RAY_OFFSET_REL);
         origin = v->p;
         skip = v->prim;
     }

@@ -78,7 +78,7 @@ __kernel void manifold_eval(SCENE_ARGS, __global const float4* shading_points, _
     for (int i = 0; i < k && err == WALK_OK; ++i) {
         vec3 target = v3_from4(verts[gid * k + i]);
         vec3 dir = v3_normalize(target - prev);
-        vec3 o = prev_prim < 0 ? api_origin(prev, dir) : offset_ray_origin(prev, prev_ng, dir);
+        vec3 o = prev_prim < 0 ? api_origin(prev, dir) : spawn_ray_origin(sc.geom.num_tris, prev_prim, prev, prev_ng, dir, RAY_OFFSET_REL);
         Hit h;
         if (!trace_closest(&sc.geom, o, dir, INF_F, prev_prim, &h)) {
             err = WALK_MISSED;

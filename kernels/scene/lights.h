@@ -170,14 +170,14 @@ inline float env_light_pdf(const SceneData* sc) {
 // translated by 1e4) the light point's own float32 rounding exceeds the fraction.
 #define SHADOW_RAY_SHORTEN 1e-4f
 
-// The ray leaves from the offset origin and is aimed at the light point from there, not sent
-// along wi: moving the origin by the offset toward the light shortens the way to the light's
-// surface by offset / cos(angle at the light), which near grazing exceeds any fixed margin and
-// lets the ray hit the emitter it is aimed at (gold-ring translated by 1e4: the far floor, which
-// sees the light at cos 0.4, lost most of its direct light). wi stays the direction the caller
-// shades with.
+// The ray leaves from the spawned origin (offset on triangles) and is aimed at the light point
+// from there, not sent along wi: moving the origin by the offset toward the light shortens the
+// way to the light's surface by offset / cos(angle at the light), which near grazing exceeds any
+// fixed margin and lets the ray hit the emitter it is aimed at (gold-ring translated by 1e4: the
+// far floor, which sees the light at cos 0.4, lost most of its direct light). wi stays the
+// direction the caller shades with.
 SIMD_SAFE_INLINE bool shadow_ray_blocked(const SceneData* sc, vec3 p, vec3 ng, int prim, vec3 wi, float dist) {
-    vec3 o = offset_ray_origin(p, ng, wi);
+    vec3 o = spawn_ray_origin(sc->geom.num_tris, prim, p, ng, wi, RAY_OFFSET_REL);
     if (!(dist < INF_F)) return trace_any(&sc->geom, o, wi, INF_F, prim);
     vec3 target = p + wi * dist;
     vec3 to_target = target - o;

@@ -329,7 +329,10 @@ def ref_closest(o, d, tris, analytic, skip=None, tmax=None):
             if int(p["kind"]) in (SHAPE_RECTANGLE, SHAPE_DISK):
                 ta = np.where(leaving, np.inf, ref_analytic_one(o, d, p))
             else:
-                t_min = np.where(leaving, 1e-4 * float(p["center"][3]) / np.linalg.norm(d, axis=1), 0.0)
+                # The kernel's re-hit bound (quadric_tmin): 1e-4 of the radius, and at least 32
+                # ulps (2^-23 each) of the origin's largest coordinate.
+                bound = np.maximum(1e-4 * float(p["center"][3]), 32 * 2.0**-23 * np.abs(o).max(axis=1))
+                t_min = np.where(leaving, bound / np.linalg.norm(d, axis=1), 0.0)
         if ta is None:
             ta = ref_analytic_one(o, d, p, t_min)
         closer = ta < t
@@ -632,11 +635,18 @@ def _surface_points(rng, tris, prims, n):
     return pts, nrm, ids
 
 
-def test_skip_prim_rules(cl_env):
+# Shapes of 5 to 50 units 1e5 from the origin, where float32 positions are 8e-3 apart.
+FAR_SCALED = (100.0, 1e5)
+
+
+@pytest.mark.parametrize("transform", ["identity", "far"])
+def test_skip_prim_rules(cl_env, transform):
     """Rays leaving a primitive: planar ones are never reported again; spheres and cylinders
-    report only the re-hit across their inside, with t above the re-hit epsilon."""
+    report only the re-hit across their inside, with t above the re-hit epsilon. Far from the
+    origin that epsilon is the coordinates' ulps (the radius's 1e-4 is below them)."""
     rng = np.random.default_rng(22)
-    tris, prims = mixed_scene(rng)
+    scale, shift = {"identity": (1.0, 0.0), "far": FAR_SCALED}[transform]
+    tris, prims = mixed_scene(rng, scale, shift)
     geom = bvh.build(tris, prims)
     pts, nrm, ids = _surface_points(rng, tris, prims, 20_000)
     d = unit(rng.normal(size=pts.shape))
@@ -649,7 +659,7 @@ def test_skip_prim_rules(cl_env):
     # Quadrics: a ray leaving into the inside must re-hit the same shape (nothing else intrudes
     # when the chord is short) at the far end of the chord.
     ref_t, ref_p = ref_closest(o, d, tris, prims, skip=ids)
-    check_against_reference(o, d, t, p, ref_t, ref_p, tris, prims, 3.0)
+    check_against_reference(o, d, t, p, ref_t, ref_p, tris, prims, 3.0 * scale)
     quad = ~planar
     inward = quad & (np.einsum("nk,nk->n", d, nrm) < -1e-3)
     rehit = inward & (p == ids)
@@ -657,14 +667,14 @@ def test_skip_prim_rules(cl_env):
     # Without skip_prim a ray from a point on a planar primitive may hit it at t ~ 0; with it,
     # the same rays agree with a reference that removes that primitive (checked above).
     t_any, _, _, _ = trace(cl_env, geom, o, d, skip=ids, any_hit=True)
-    check_against_reference(o, d, t_any, p, ref_t, ref_p, tris, prims, 3.0, any_hit=True)
+    check_against_reference(o, d, t_any, p, ref_t, ref_p, tris, prims, 3.0 * scale, any_hit=True)
 
 
 SPAWN_SOURCE = """
 #include "geometry/traverse.h"
 #include "geometry/ray.h"
 // Traces o + t d, then spawns from the hit (the renderer's way: hit_position, geometric normal,
-// offset_ray_origin) a reflected ray (mode 0) or one turned into the surface (mode 1).
+// spawn_ray_origin) a reflected ray (mode 0) or one turned into the surface (mode 1).
 __kernel void spawn(GEOMETRY_ARGS, __global const float4* origins, __global const float4* dirs,
                     __global const float4* jitter, __global float4* out, int n, int mode) {
     int i = get_global_id(0);
@@ -679,20 +689,21 @@ __kernel void spawn(GEOMETRY_ARGS, __global const float4* origins, __global cons
     if (v3_dot(ng, d) > 0.0f) ng = -ng;  // the side the ray came from
     vec3 d2 = mode == 0 ? d - ng * (2.0f * v3_dot(d, ng)) : v3_normalize(-ng + v3_from4(jitter[i]) * 0.3f);
     Hit h2;
-    bool again = trace_closest(&g, offset_ray_origin(p, ng, d2), d2, INF_F, h.prim, &h2);
+    bool again = trace_closest(&g, spawn_ray_origin(g.num_tris, h.prim, p, ng, d2, RAY_OFFSET_REL), d2, INF_F, h.prim, &h2);
     out[i] = (float4)(again ? h2.t : INF_F, 0.0f, as_float(h.prim), as_float(again ? h2.prim : -1));
 }
 """
 
 
-@pytest.mark.parametrize("transform", ["identity", "translated_1e4", "scaled_1e-3", "scaled_1e3"])
+@pytest.mark.parametrize("transform", ["identity", "translated_1e4", "translated_1e5", "scaled_1e-3", "scaled_1e3"])
 def test_spawned_rays_do_not_self_intersect(cl_env, transform):
     """Rays reflected off a convex mesh or a sphere never hit the shape they left; rays turned
-    into it hit its far side, never the near side they start on."""
+    into it hit its far side, never the near side they start on. At 1e5 the sphere's rays leave
+    from the hit itself, within ulps of 8e-3 of the surface (geometry/ray.h)."""
     from kernel_harness import build, run
 
     rng = np.random.default_rng(23)
-    scale, shift = TRANSFORMS[transform]
+    scale, shift = {**TRANSFORMS, "translated_1e5": (1.0, 1e5)}[transform]
     m = trimesh.creation.icosphere(3)
     tris = (m.triangles * scale + shift).astype(np.float32)
     sphere_c = np.array([2.5, 0.0, 0.0])
