@@ -1,15 +1,21 @@
-"""Every method renders a scene translated far from the world origin within noise of the
+"""Every method renders a scene translated far from the world origin as it renders the
 untranslated scene: the thresholds that compare positions or directions are relative to the
-coordinates' magnitude (ulps), not absolute. Two scenes with different emitter shapes: the
-gold ring under a small sphere emitter (tests/data/gold-ring-sphere.xml) and the built-in ring
-under its small square light. Where float32 walks cannot resolve the casters, a warning names
---fp64, and float64 walks then pass the same test.
+coordinates' magnitude (ulps), not absolute, and rays leave analytic surfaces from the hit itself
+(geometry/ray.h). Two scenes with different emitter shapes: the gold ring under a small sphere
+emitter (tests/data/gold-ring-sphere.xml) and the built-in ring under its small square light. Where
+float32 walks cannot resolve the casters, a one-line warning names --fp64, and float64 walks then
+pass the same test.
 
-The tolerance comes from the per-seed spread: two seeds of the untranslated scene give the
-per-pixel variance (half the mean squared difference of the two images), hence the standard
-error of the difference of two image means; the translated scene, rendered with a third seed,
-must be within Z_MAX standard errors of the untranslated one, for the image, the caustic layer
-and the rest of the image.
+Paired seeds: the translated and the untranslated scene are rendered with the same SEEDS, so both
+follow the same random numbers and their difference is what the translation changes (rounding),
+plus the noise of the paths that rounding sends elsewhere. For the image, its caustic layer and the
+rest of the image, the per-seed differences of the image means give a mean difference d and its
+standard error se; the translated scene passes when |d| <= tol * mean + Z_MAX * se. An independent
+third seed against the spread of two others, as this test had it before, has a standard error of
+6 % of the SMS caustic at this size: it passed the 1.6-2.8 % loss of the caustic at 1e5 (float64
+walks) and the 0.4-0.7 % more direct light at the ring's shadow edge that ray origins offset from
+analytic surfaces caused. The paired differences' standard errors are 0.05-0.6 % of the caustic
+(2 % for sms-unbiased and for pt's caustic through the sphere light) and 0.01 % of the rest.
 """
 
 import warnings
@@ -18,17 +24,29 @@ from pathlib import Path
 import numpy as np
 import pytest
 
+from causticl.commands import cli
 from causticl.rendering.engine import render
 from causticl.scene import load_scene
+from causticl.scene.formats.toml_writer import save_toml
 from causticl.scene.precision import float32_walk_warning
 from causticl.scene.transform import translate_scene
 
 DATA = Path(__file__).resolve().parent.parent / "data"
 W, H = 48, 36
 SPP = 4
-# Standard errors a translated mean may be off: 4 leaves a false alarm at 6e-5 per comparison.
-Z_MAX = 4.0
+SEEDS = tuple(range(11, 23))
+# Standard errors the mean difference may be off beyond the tolerance: with 12 seeds (t, 11
+# degrees of freedom) a false alarm is 5e-3 per comparison where the noise dominates, far less
+# where the tolerance does.
+Z_MAX = 3.5
+# Rounding far from the origin moves the caustic's sharp edges (and its image in the ring's
+# mirror) by ulps of the coordinates, 8e-3 at 1e5: measured, mnee within 0.2 % of the caustic,
+# the others within 0.8 % at under 3 standard errors.
+CAUSTIC_REL_TOL = 0.005
+# ... and the shadow edges of the direct light: measured within 0.03 % of the rest of the image.
+IMAGE_REL_TOL = 0.001
 METHODS = ("pt", "sms", "sms-unbiased", "mnee", "reuse")
+OFFSETS = (1e3, 1e4, 1e5)
 _cache: dict = {}
 
 
@@ -42,54 +60,66 @@ def _direction(offset):
     return np.array([1.0, 0.7, -0.4]) * offset
 
 
-def _render(scene, method, seed, fp64=False):
-    r = render(scene, method=method, spp=SPP, seed=seed, progress=False, caustics_layer=True, walk_fp64=fp64)
-    return np.asarray(r.image, np.float64).mean(-1), np.asarray(r.caustic, np.float64).mean(-1), r.stats
+def _far(name, offset):
+    return translate_scene(_scene(name), _direction(offset))
 
 
-def _baseline(name, method):
-    key = (name, method)
-    if key not in _cache:
+def _means(scene, method, fp64=False):
+    """(image, caustic, rest) means per seed, shape (len(SEEDS), 3)."""
+    out = []
+    for seed in SEEDS:
+        r = render(scene, method=method, spp=SPP, seed=seed, progress=False, caustics_layer=True, walk_fp64=fp64)
+        img, cau = np.asarray(r.image, np.float64).mean(-1), np.asarray(r.caustic, np.float64).mean(-1)
+        out.append((img.mean(), cau.mean(), (img - cau).mean()))
+    return np.array(out), r.stats
+
+
+def _near(name, method):
+    if (name, method) not in _cache:
         with warnings.catch_warnings():
             warnings.simplefilter("ignore")
-            a = _render(_scene(name), method, 11)
-            b = _render(_scene(name), method, 12)
-        _cache[key] = (a, b)
-    return _cache[key]
-
-
-def _z(x, a, b):
-    """z of mean(x) - mean(a) against the standard error from the spread of seeds a and b."""
-    n = a.size
-    var_pix = 0.5 * np.mean((a - b) ** 2)
-    se = np.sqrt(2.0 * var_pix / n)
-    d = x.mean() - a.mean()
-    return d / se if se > 0 else (0.0 if d == 0 else np.inf)
+            _cache[(name, method)] = _means(_scene(name), method)[0]
+    return _cache[(name, method)]
 
 
 def check_far(name, method, offset, fp64=False):
-    (img_a, cau_a, _), (img_b, cau_b, _) = _baseline(name, method)
-    far = translate_scene(_scene(name), _direction(offset))
-    img, cau, stats = _render(far, method, 13, fp64)
-    z_img, z_cau = _z(img, img_a, img_b), _z(cau, cau_a, cau_b)
-    # The rest of the image (direct light and diffuse interreflection) is far less noisy than the
-    # caustic paths: its own test has the power to see a loss of light to offsets or shadow rays.
-    z_rest = _z(img - cau, img_a - cau_a, img_b - cau_b)
+    near = _near(name, method)
+    with warnings.catch_warnings():
+        # A render the test trusts must not be one the renderer warns about.
+        warnings.filterwarnings("error", message="float32 cannot resolve")
+        far, stats = _means(_far(name, offset), method, fp64)
+    diff = far - near
+    d, se, mean = diff.mean(0), diff.std(0, ddof=1) / np.sqrt(len(SEEDS)), near.mean(0)
+    tol = np.array([IMAGE_REL_TOL, CAUSTIC_REL_TOL, IMAGE_REL_TOL]) * mean
     fails = {k: v for k, v in stats.get("manifold", {}).get("failures", {}).items() if v}
-    print(f"{name} {method} {offset:g}{' fp64' if fp64 else ''}: mean {img.mean():.5f} vs {img_a.mean():.5f} (z {z_img:+.2f}), "
-          f"caustic {cau.mean():.5f} vs {cau_a.mean():.5f} (z {z_cau:+.2f}), rest z {z_rest:+.2f}, failures {fails}")
-    assert abs(z_img) < Z_MAX and abs(z_cau) < Z_MAX and abs(z_rest) < Z_MAX, (z_img, z_cau, z_rest)
-    return stats
+    line = ", ".join(
+        f"{k} {m:.5f} {100 * x / m if m else 0:+.2f}% (z {x / s if s > 0 else 0:+.2f})"
+        for k, m, x, s in zip(("image", "caustic", "rest"), mean, d, se)
+    )
+    print(f"{name} {method} {offset:g}{' fp64' if fp64 else ''}: {line}; failures {fails}")
+    assert (np.abs(d) <= tol + Z_MAX * se).all(), line
+    return d, se
 
 
-def test_float32_warning_names_fp64():
-    near = _scene("sphere")
-    assert float32_walk_warning(near) is None
-    assert float32_walk_warning(translate_scene(near, _direction(1e4))) is None
-    msg = float32_walk_warning(translate_scene(near, _direction(1e5)))
-    assert msg is not None and "--fp64" in msg and "\n" not in msg
+def test_float32_warning_names_fp64(tmp_path, capsys):
+    for name in ("sphere", "rectangle"):
+        for offset in OFFSETS[:2]:
+            assert float32_walk_warning(_far(name, offset)) is None
+        msg = float32_walk_warning(_far(name, 1e5))
+        assert msg is not None and "--fp64" in msg and "\n" not in msg
+    far = _far("sphere", 1e5)
+    msg = float32_walk_warning(far)
     with pytest.warns(RuntimeWarning, match="--fp64"):
-        render(translate_scene(near, _direction(1e5)), method="mnee", spp=1, seed=1, progress=False)
+        render(far, method="mnee", spp=1, seed=1, progress=False)
+    # The command line prints it as one line of its own (with --fp64 it has nothing to say: the
+    # slow tests render with walk_fp64 and no warning).
+    path = tmp_path / "far.toml"
+    save_toml(far, path)
+    assert float32_walk_warning(load_scene(path)) == msg
+    args = ["render", str(path), "--method", "mnee", "--spp", "1", "--width", "16", "--height", "12", "--quiet"]
+    assert cli.main([*args, "-o", str(tmp_path / "a.exr")]) == 0
+    lines = [ln for ln in capsys.readouterr().err.splitlines() if "--fp64" in ln]
+    assert lines == [f"causticl: warning: {msg}"]
 
 
 @pytest.mark.parametrize("method", ["pt", pytest.param("sms-unbiased", marks=pytest.mark.slow)])
@@ -98,10 +128,13 @@ def test_far_origin_sphere_1e4(method):
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("offset", [1e3, 1e4, 1e5])
+@pytest.mark.parametrize("offset", OFFSETS)
 @pytest.mark.parametrize("method", METHODS)
 @pytest.mark.parametrize("name", ["sphere", "rectangle"])
 def test_far_origin(name, method, offset):
-    scene = translate_scene(_scene(name), _direction(offset))
-    needs_fp64 = method != "pt" and float32_walk_warning(scene) is not None
+    needs_fp64 = method != "pt" and float32_walk_warning(_far(name, offset)) is not None
+    assert needs_fp64 == (offset == 1e5 and method != "pt")
+    if needs_fp64:
+        with pytest.warns(RuntimeWarning, match="--fp64"):
+            render(_far(name, offset), method=method, spp=1, seed=1, progress=False)
     check_far(name, method, offset, fp64=needs_fp64)
