@@ -10,6 +10,9 @@
 #include "geometry/interaction.h"
 #include "geometry/sample_shape.h"
 #include "scene/texture.h"
+#ifdef HAS_ENVMAP
+#include "scene/envmap.h"
+#endif
 #ifdef HAS_NORMALMAP
 #include "scene/normalmap.h"
 #endif
@@ -29,6 +32,9 @@ typedef struct {
 #ifdef HAS_TEXTURES
     TextureData tex;
 #endif
+#ifdef HAS_ENVMAP
+    EnvMapData env;
+#endif
 #ifdef HAS_NORMALMAP
     __global const NormalMapInfo* nm_infos;
     __global const float4* nm_texels;
@@ -36,7 +42,16 @@ typedef struct {
     __global const float4* nm_moments;  // the two-stage walk's LEAN slope moments
 #endif
 #endif
+#ifdef HAS_ROUGHPLASTIC
+    BSDFTables bsdf_tables;  // rough plastic's transmittance tables (bsdf/roughplastic.h)
+#endif
 } SceneData;
+
+#ifdef HAS_ROUGHPLASTIC
+#define SCENE_BSDF_TABLES(sc) ((sc)->bsdf_tables)
+#else
+#define SCENE_BSDF_TABLES(sc) ((BSDFTables)0)
+#endif
 
 #include "generated/scene_args.h"
 

@@ -7,12 +7,11 @@ registry (causticl.integrators.registry) checks at import that it has a class fo
 Both file formats (causticl.scene.formats) and the dispatcher (causticl.scene.loader) build on
 this module: the limits on what a scene may ask for, LoadContext (where a file is, how the files
 it refers to are resolved and checked, how missing textures are handled), the typed conversion
-of parameter values, and the final validation of a Scene.
+of parameter values (scene/params.py), and the final validation of a Scene.
 """
 
 from __future__ import annotations
 
-import dataclasses
 import math
 
 import numpy as np
@@ -20,6 +19,7 @@ import numpy as np
 from causticl.errors import InputError
 from causticl.scene import model
 from causticl.scene.context import LoadContext, gray_texture, role_flags  # noqa: F401  (the loaders' names)
+from causticl.scene.envmap import ENV_NOT_CAUSTIC, ENVIRONMENT_KINDS, check_envmap
 
 # The limits, also under this module's name: the loaders and the layers above import them from here.
 from causticl.scene.limits import (  # noqa: F401
@@ -48,124 +48,7 @@ from causticl.scene.limits import (  # noqa: F401
     UINT32_MAX,
     one_line,
 )
-
-# ---------------------------------------------------------------------------------------------
-# Parameter values (`--set KEY=VALUE`, [render]/[sms]/... tables): types, ranges, choices
-
-PARAM_SECTIONS = {"render": "render", "sms": "sms", "reuse": "reuse", "camera": "camera"}
-_TRUE = ("true", "1", "yes", "on")
-_FALSE = ("false", "0", "no", "off")
-
-
-def _is_pow2(n: int) -> bool:
-    return n >= 1 and (n & (n - 1)) == 0
-
-
-# key -> (predicate on the converted value, what is required); None values skip the check.
-_CHECKS = {
-    "render.method": (lambda v: v in METHODS, f"one of {', '.join(METHODS)}"),
-    "render.spp": (lambda v: 1 <= v <= MAX_SPP, f"a positive integer up to the limit of {MAX_SPP}"),
-    "render.time": (lambda v: v > 0 and math.isfinite(v), "a positive number of seconds"),
-    "render.max_depth": (lambda v: 1 <= v <= MAX_PATH_DEPTH, f"at least 1 and at most the limit of {MAX_PATH_DEPTH}"),
-    "render.rr_depth": (lambda v: 1 <= v <= MAX_PATH_DEPTH, f"at least 1 and at most the limit of {MAX_PATH_DEPTH}"),
-    "render.seed": (lambda v: 0 <= v <= UINT32_MAX, f"non-negative and at most {UINT32_MAX}"),
-    "render.outliers": (lambda v: v in OUTLIER_MODES, f"one of {', '.join(OUTLIER_MODES)}"),
-    "render.outlier_min": (lambda v: v > 0 and math.isfinite(v), "a positive number"),
-    "render.outlier_base": (lambda v: v > 1 and math.isfinite(v), "a number above 1"),
-    "sms.trials": (lambda v: 1 <= v <= MAX_TRIALS, f"a positive integer up to the limit of {MAX_TRIALS}"),
-    "sms.max_trials": (lambda v: 1 <= v <= INT32_MAX, f"a positive integer up to {INT32_MAX}"),
-    "sms.max_iterations": (lambda v: 1 <= v <= MAX_NEWTON_ITERATIONS, f"a positive integer up to the limit of {MAX_NEWTON_ITERATIONS}"),
-    "sms.solver_threshold": (lambda v: v > 0 and math.isfinite(v), "a positive number"),
-    "sms.uniqueness_threshold": (lambda v: v > 0 and math.isfinite(v), "a positive number"),
-    "sms.constraint": (lambda v: v in CONSTRAINTS, f"one of {', '.join(CONSTRAINTS)}"),
-    "sms.max_chain": (lambda v: 1 <= v <= INT32_MAX, "a positive integer"),
-    "reuse.phase1_spp": (lambda v: 1 <= v <= MAX_PHASE1_SPP, f"a positive integer up to the limit of {MAX_PHASE1_SPP}"),
-    "reuse.size": (lambda v: _is_pow2(v) and v <= MAX_REUSE_SIZE, f"a power of two up to the limit of {MAX_REUSE_SIZE}"),
-    "reuse.trials": (lambda v: 1 <= v <= MAX_TRIALS, f"a positive integer up to the limit of {MAX_TRIALS}"),
-    "reuse.dedup_threshold": (lambda v: v > 0 and math.isfinite(v), "a positive number"),
-    "reuse.temporal_phase1_spp": (lambda v: 1 <= v <= MAX_PHASE1_SPP, f"a positive integer up to the limit of {MAX_PHASE1_SPP}"),
-    "reuse.max_age": (lambda v: 0 <= v <= INT32_MAX, f"non-negative and at most {INT32_MAX}"),
-    "reuse.max_iterations": (lambda v: 1 <= v <= MAX_NEWTON_ITERATIONS, f"a positive integer up to the limit of {MAX_NEWTON_ITERATIONS}"),
-    "reuse.explore_rate": (lambda v: 0 <= v <= MAX_TRIALS and math.isfinite(v), f"between 0 and the limit of {MAX_TRIALS}"),
-    "reuse.max_records": (lambda v: 1 <= v <= MAX_REUSE_RECORDS, f"a positive integer up to the limit of {MAX_REUSE_RECORDS}"),
-    "camera.fov": (lambda v: 0 < v < 180, "between 0 and 180 degrees"),
-    "camera.fov_axis": (lambda v: v in FOV_AXES, f"one of {', '.join(FOV_AXES)}"),
-    "camera.near_clip": (lambda v: v > 0 and math.isfinite(v), "a positive number"),
-    "camera.far_clip": (lambda v: v > 0, "a positive number"),
-    "camera.width": (lambda v: 1 <= v <= MAX_FILM_SIDE, f"between 1 and {MAX_FILM_SIDE} pixels"),
-    "camera.height": (lambda v: 1 <= v <= MAX_FILM_SIDE, f"between 1 and {MAX_FILM_SIDE} pixels"),
-    "camera.rfilter": (lambda v: v in RFILTERS, f"one of {', '.join(RFILTERS)}"),
-    "camera.filter_stddev": (lambda v: v > 0 and math.isfinite(v), "a positive number"),
-}
-
-# Overridable fields: the plain scalars of these dataclasses (no arrays, no matrices).
-_SCALAR_TYPES = {"int", "float", "str", "bool"}
-
-
-def field_types(obj) -> dict[str, tuple[str, bool]]:
-    out = {}
-    for f in dataclasses.fields(obj):
-        parts = [p.strip() for p in str(f.type).split("|")]
-        optional = "None" in parts
-        base = [p for p in parts if p != "None"]
-        if len(base) == 1 and base[0] in _SCALAR_TYPES:
-            out[f.name] = (base[0], optional)
-    return out
-
-
-TYPE_WORDS = {"int": "an integer", "float": "a number", "bool": "true or false", "str": "a string"}
-
-
-def convert(key: str, value, typ: str, optional: bool):
-    """`value` (text from the command line, or a Python value) as the field type `typ`."""
-    bad = InputError(f"{key}={value!r}: expected {'none or ' if optional else ''}{TYPE_WORDS[typ]}")
-    if value is None or (isinstance(value, str) and value.strip().lower() in ("none", "auto") and optional):
-        if optional:
-            return None
-        raise bad
-    if typ == "bool":
-        if isinstance(value, bool):
-            return value
-        if isinstance(value, str) and value.strip().lower() in _TRUE + _FALSE:
-            return value.strip().lower() in _TRUE
-        raise bad
-    if typ == "int":
-        if isinstance(value, bool):
-            raise bad
-        if isinstance(value, (int, np.integer)):
-            return int(value)
-        try:
-            f = float(value)
-        except (TypeError, ValueError):
-            raise bad from None
-        if not (math.isfinite(f) and f == int(f)):
-            raise bad
-        return int(f)
-    if typ == "float":
-        if isinstance(value, bool):
-            raise bad
-        try:
-            f = float(value)
-        except (TypeError, ValueError):
-            raise bad from None
-        if math.isnan(f):
-            raise bad
-        return f
-    if not isinstance(value, str):
-        raise bad
-    return value.strip()
-
-
-def check_params(scene: model.Scene, keys=None) -> None:
-    """Range and choice checks of the overridable parameters (all, or the given keys)."""
-    for key, (pred, need) in _CHECKS.items():
-        if keys is not None and key not in keys:
-            continue
-        section, name = key.split(".", 1)
-        value = getattr(getattr(scene, PARAM_SECTIONS[section]), name)
-        if value is not None and not pred(value):
-            raise InputError(f"{key}={value!r}: must be {need}")
-
+from causticl.scene.params import PARAM_SECTIONS, TYPE_WORDS, check_params, convert, field_types  # noqa: F401  (the loaders' names)
 
 # ---------------------------------------------------------------------------------------------
 # Validation shared by both formats
@@ -261,8 +144,8 @@ def check_magnitudes(scene: model.Scene, where: str) -> None:
 # that a scene built or edited in Python is refused with the same one-line InputError as a file.
 
 SHAPE_KINDS = ("rectangle", "disk", "sphere", "cylinder", "mesh")
-MATERIAL_KINDS = ("diffuse", "conductor", "roughconductor", "dielectric", "roughdielectric", "plastic", "thindielectric")
-EMITTER_KINDS = ("area", "point", "spot", "directional", "constant")
+MATERIAL_KINDS = ("diffuse", "conductor", "roughconductor", "dielectric", "roughdielectric", "plastic", "roughplastic", "thindielectric")
+EMITTER_KINDS = ("area", "point", "spot", "directional", "constant", "envmap")
 TEXTURE_KINDS = ("constant", "bitmap", "checker", "tiles")
 TEXTURE_FILTERS = ("bilinear", "nearest")
 DISTRIBUTIONS = ("beckmann", "ggx")
@@ -432,8 +315,23 @@ def check_material_fields(m, where: str, label: str) -> None:
     _flag(where, f"{label} sample_visible", m.sample_visible, optional=False)
     _flag(where, f"{label} twosided", m.twosided, optional=False)
     _flag(where, f"{label} nonlinear", m.nonlinear, optional=False)
+    problem = roughplastic_problem(m)
+    if problem:
+        raise InputError(one_line(f"{where}: {label} {problem[1]}"))
     if m.normalmap is not None:
         _check_normalmap(where, f"{label} normalmap", m.normalmap)
+
+
+def roughplastic_problem(m) -> tuple[str, str] | None:
+    """(field, why) where a rough plastic breaks Mitsuba 3's rules for it: its roughness is
+    isotropic and its coating must change the index (the loaders give the field's line)."""
+    if m.kind != "roughplastic":
+        return None
+    if m.alpha_u != m.alpha_v:
+        return "alpha_u", f"alpha_u {m.alpha_u:g} and alpha_v {m.alpha_v:g} differ: a rough plastic's roughness is isotropic (give alpha)"
+    if m.int_ior == m.ext_ior:
+        return "int_ior", f"int_ior and ext_ior are both {m.int_ior:g}: a rough plastic's coating must change the index"
+    return None
 
 
 def _check_mesh(where: str, label: str, s) -> None:
@@ -479,11 +377,12 @@ def check_shape_fields(scene: model.Scene, i: int, s, where: str) -> None:
 
 
 # A manifold walk solves through a surface that reflects or refracts all the light smoothly, so
-# that the chain's directions are the surface's to choose. Plastic reflects part of the light and
-# scatters the rest; a thin dielectric reflects part and lets the rest through unbent, so it
+# that the chain's directions are the surface's to choose. Plastic, smooth or rough, reflects
+# part of the light and scatters the rest; a thin dielectric reflects part and lets the rest through unbent, so it
 # focuses nothing and SMS treats it as an obstacle (the path tracer carries the light through it).
 _NOT_CASTERS = {
     "plastic": "which SMS cannot walk through (it is a receiver: drop the tag or give the shape a conductor or dielectric)",
+    "roughplastic": "which SMS cannot walk through (it is a receiver: drop the tag or give the shape a conductor or dielectric)",
     "thindielectric": ("which lets light through without bending it, so no manifold walk solves through it (the path tracer "
                        "carries the light it passes: drop the tag, or model the glass as a closed dielectric shape)"),
 }
@@ -515,6 +414,10 @@ def check_emitter_fields(scene: model.Scene, i: int, e, where: str) -> None:
         _real(where, f"{label} beam_width", e.beam_width, lambda f: 0.0 <= f <= cutoff, f"an angle in degrees within [0, cutoff_angle = {cutoff:g}]")
     _flag(where, f"{label} caustic", e.caustic)
     _flag(where, f"{label} caustic_multi", e.caustic_multi)
+    if e.kind == "envmap":
+        check_envmap(where, label, e)
+    if e.kind in ENVIRONMENT_KINDS and e.caustic:
+        raise InputError(f"{where}: {label} is a {e.kind} environment, which cannot be a caustic emitter ({ENV_NOT_CAUSTIC})")
 
 
 def check_animation(scene: model.Scene, where: str) -> None:
@@ -546,10 +449,15 @@ def check_model(scene: model.Scene, where: str) -> None:
         check_shape_fields(scene, i, s, where)
     for i, e in enumerate(scene.emitters):
         check_emitter_fields(scene, i, e, where)
+    env = [e.name or str(i) for i, e in enumerate(scene.emitters) if e.kind in ENVIRONMENT_KINDS]
+    if len(env) > 1:
+        raise InputError(f"{where}: emitters {', '.join(env)} are all environments; a scene has one at most (as in Mitsuba 3)")
     check_animation(scene, where)
 
 
 def emitter_power(e: model.Emitter) -> float:
+    if e.kind == "envmap":  # an image not read yet (the API's filename) counts as bright
+        return e.scale * (float(np.max(e.data)) if e.data is not None and np.size(e.data) else 1.0)
     value = {"point": e.intensity, "spot": e.intensity, "directional": e.irradiance}.get(e.kind, e.radiance)
     return float(np.max(np.asarray(value, dtype=np.float64)))
 
@@ -560,7 +468,7 @@ def light_warning(scene: model.Scene, where: str) -> str | None:
     if any(emitter_power(e) > 0.0 for e in scene.emitters):
         return None
     what = "no light" if not scene.emitters else f"no light with power above zero ({len(scene.emitters)} emitters, all of zero power)"
-    return f"{where}: the scene has {what}: the image will be black (give a shape an area emitter, or add a point, spot, directional or constant emitter, with radiance above zero)"
+    return f"{where}: the scene has {what}: the image will be black (give a shape an area emitter, or add a point, spot, directional, constant or envmap emitter, with radiance above zero)"
 
 
 def validate_scene(scene: model.Scene, where: str) -> None:

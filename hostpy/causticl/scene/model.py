@@ -66,12 +66,15 @@ class NormalMap:
 @dataclass
 class Material:
     """kind: diffuse | conductor | roughconductor | dielectric | roughdielectric | plastic |
-    thindielectric.
+    roughplastic | thindielectric.
 
     plastic (Mitsuba 3's smooth plastic): `reflectance` is its diffuse_reflectance,
     `specular_reflectance` the coating's tint, `int_ior` / `ext_ior` the coating's IORs (the
     loaders give Mitsuba's default, polypropylene, in place of the dielectrics' bk7) and
     `nonlinear` Mitsuba's flag of that name.
+
+    roughplastic (Mitsuba 3's): plastic's fields with a rough coating, `alpha_u` (= `alpha_v`:
+    Mitsuba's is isotropic), `distribution` and `sample_visible` as the rough metals'.
 
     thindielectric (Mitsuba 3's): a pane of glass modelled as one sheet, `int_ior` / `ext_ior`
     its IORs (bk7 in air by default), `specular_reflectance` and `specular_transmittance` the
@@ -92,13 +95,13 @@ class Material:
     distribution: str = "beckmann"  # or 'ggx'
     sample_visible: bool = True
     twosided: bool = False
-    nonlinear: bool = False  # plastic: the colour shift of the light inter-reflected under the coating
+    nonlinear: bool = False  # (rough)plastic: the colour shift of the light inter-reflected under the coating
     normalmap: NormalMap | None = None
 
     @property
     def has_base_color(self) -> bool:
         """Whether `reflectance` (a colour or a texture) is part of the BSDF."""
-        return self.kind in ("diffuse", "plastic")
+        return self.kind in ("diffuse", "plastic", "roughplastic")
 
     @property
     def is_dielectric(self) -> bool:
@@ -115,8 +118,14 @@ class Material:
         return self.kind in ("conductor", "roughconductor")
 
     @property
+    def is_plastic(self) -> bool:
+        """A dielectric coating over a diffuse base, smooth or rough."""
+        return self.kind in ("plastic", "roughplastic")
+
+    @property
     def is_rough(self) -> bool:
-        return self.kind in ("roughconductor", "roughdielectric")
+        """Whether the BSDF has a microfacet roughness (alpha, distribution, sample_visible)."""
+        return self.kind in ("roughconductor", "roughdielectric", "roughplastic")
 
     @property
     def is_specular(self) -> bool:
@@ -133,10 +142,14 @@ class Material:
 
 @dataclass
 class Emitter:
-    """kind: area (attached to a shape) | point | spot | directional | constant (environment).
+    """kind: area (attached to a shape) | point | spot | directional | constant (environment) |
+    envmap (environment).
 
     A spot (Mitsuba 3's) is a point light whose intensity is full within `beam_width` degrees of
     its axis `direction` and falls linearly in angle to 0 at `cutoff_angle` degrees.
+    An envmap (Mitsuba 3's) is a lat-long image of the radiance arriving from each direction:
+    `data` (H, W, 3) linear RGB, row 0 toward the map's +y, or `filename` to read it from, times
+    `scale`, turned by the rotation of `to_world` (its translation is ignored, as in Mitsuba).
     """
 
     kind: str
@@ -151,6 +164,10 @@ class Emitter:
     caustic: bool | None = None  # SMS samples it (caustic_emitter_single or _multi); None = inferred
     caustic_multi: bool | None = None  # caustic_emitter_multi: flagged for multi-bounce chains (implies caustic)
     name: str = ""
+    filename: str | None = None  # envmap: its image file (resolved path)
+    data: np.ndarray | None = None  # envmap: (H, W, 3) linear radiance, read from `filename` when None
+    scale: float = 1.0  # envmap: factor on the image's values
+    to_world: np.ndarray = field(default_factory=lambda: np.eye(4))  # envmap: its rotation turns the map
 
 
 @dataclass
@@ -270,6 +287,13 @@ class SMSParams:
 CLAMPED_METHODS = ("sms", "reuse", "mnee")
 
 
+# Reuse ranges move by half a range on odd samples, within aligned regions of this many ranges a
+# side that every tile holds whole: records spread across the ranges' borders, and the image does
+# not depend on the tiling. 8 lets plane's records reach 16 pixels; a region of the whole image
+# finds 1 % more of its energy at 16 spp and nothing more by 256.
+REUSE_REGION_RANGES = 8
+
+
 @dataclass
 class ReuseParams:
     phase1_spp: int = 2
@@ -293,8 +317,15 @@ class ReuseParams:
     # Fresh biased-SMS trials per caster and phase-2 request, in expectation (a fraction is a
     # Bernoulli trial): what finds the solutions no record of the range leads to yet.
     explore_rate: float = 0.25
-    # Records one pixel keeps (its share of the record pool).
-    max_records: int = 32
+    # Records one pixel keeps (its share of the record pool). A pixel of plane at 64x36 sees
+    # about a hundred solutions across its footprint: at 32 records, 256 spp found 0.83 of the
+    # energy of biased SMS with 1024 trials; at 128, 0.94 (0.99 with ranges that move).
+    max_records: int = 128
+
+    @property
+    def region(self) -> int:
+        """Side in pixels of the aligned regions that reuse ranges never leave."""
+        return int(self.size) * REUSE_REGION_RANGES
 
 
 @dataclass

@@ -36,6 +36,7 @@ _MATERIAL_SWITCH = {
     "roughdielectric": "HAS_ROUGHDIELECTRIC",
     "plastic": "HAS_PLASTIC",
     "thindielectric": "HAS_THINDIELECTRIC",
+    "roughplastic": "HAS_ROUGHPLASTIC",
 }
 _LIGHT_SWITCH = {
     "area": "HAS_AREA_LIGHT",
@@ -43,6 +44,7 @@ _LIGHT_SWITCH = {
     "spot": "HAS_SPOT_LIGHT",
     "directional": "HAS_DIRECTIONAL_LIGHT",
     "constant": "HAS_ENV_LIGHT",
+    "envmap": "HAS_ENVMAP",
 }
 
 
