@@ -84,7 +84,7 @@ inline void write_sms_request(PathCtx* ctx, int slot, const SurfaceHit* sh, Fram
 // its way to what lies behind it. Returns whether it still hits something (then *h, *sh).
 inline bool skip_area_emitters(const SceneData* sc, vec3 d, Hit* h, SurfaceHit* sh, bool hit) {
     for (int n = 0; hit && sc->surf.shapes[sh->shape].emitter >= 0 && n < HIDE_EMITTERS_MAX_SKIPS; ++n) {
-        vec3 o = offset_ray_origin(sh->p, sh->ng, d);
+        vec3 o = spawn_ray_origin(sc->geom.num_tris, sh->prim, sh->p, sh->ng, d, RAY_OFFSET_REL);
         hit = trace_closest(&sc->geom, o, d, INF_F, sh->prim, h);
         if (hit) surface_interaction(&sc->surf, o, d, h, sh);
     }
