@@ -35,13 +35,11 @@ from pathlib import Path
 
 from common import print_table, write_json
 
+from causticl.upload.features import SCENE_SWITCHES
+
 HERE = Path(__file__).resolve()
 # Every content switch kernels/ knows (features.derive_features sets a subset per scene).
-EVERYTHING = (
-    "HAS_TRIANGLES HAS_RECTANGLE HAS_DISK HAS_SPHERE HAS_CYLINDER HAS_DIFFUSE HAS_CONDUCTOR HAS_ROUGHCONDUCTOR "
-    "HAS_DIELECTRIC HAS_ROUGHDIELECTRIC HAS_PLASTIC HAS_THINDIELECTRIC HAS_TEXTURES HAS_NORMALMAP HAS_BUMPMAP HAS_AREA_LIGHT HAS_POINT_LIGHT "
-    "HAS_DIRECTIONAL_LIGHT HAS_ENV_LIGHT HAS_ENVMAP"
-).split()
+EVERYTHING = SCENE_SWITCHES
 # Acceptance (issue "leave out what a scene does not need"): a cached build under half a second;
 # goal: the largest program's cold build under 10 s on 2 cores.
 CACHED_BUILD_LIMIT_S = 0.5

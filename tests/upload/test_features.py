@@ -66,6 +66,13 @@ ALL_CONTENT = {
 }
 
 
+def test_scene_switches_list_every_content_switch():
+    # bench/specialization.py builds its everything-on program from this list.
+    from causticl.upload.features import SCENE_SWITCHES
+
+    assert sorted(SCENE_SWITCHES) == sorted(ALL_CONTENT)
+
+
 def expected_defines(name: str, method: str) -> dict:
     d = dict.fromkeys(SCENE_CONTENT[name], 1)
     chain = SCENE_CHAIN[name]

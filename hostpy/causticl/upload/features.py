@@ -47,6 +47,15 @@ _LIGHT_SWITCH = {
     "envmap": "HAS_ENVMAP",
 }
 
+# Every switch a scene's content can turn on (what a program built for any scene defines).
+SCENE_SWITCHES = (
+    *_SHAPE_SWITCH.values(),
+    *_MATERIAL_SWITCH.values(),
+    "HAS_TEXTURES",
+    "HAS_NORMALMAP",
+    "HAS_BUMPMAP",
+    *_LIGHT_SWITCH.values(),
+)
 
 # Cascade buffers of render.outliers=reweight (the SMS contributions split by luminance).
 OUTLIER_CASCADES = 8
