@@ -68,11 +68,11 @@ def mitsuba_runs(path, spp: int, runs: int):
 def compare(label: str, results, theirs, mask):
     """Block agreement of the images (4-pixel blocks) and the ratio over the caustic's pixels;
     prints both and returns (agreement, (mean_a, mean_b, se))."""
-    from mitsuba_oracle import agreement, region_ratio
+    from mitsuba_oracle import agreement, region_means
 
     ours = [r.image.astype(np.float64) for r in results]
     a = agreement(ours, theirs, block=4)
-    region = region_ratio(ours, theirs, mask)
+    region = region_means(ours, theirs, mask)
     mean_a, mean_b, se = region
     caustic = np.mean([r.caustic.mean() for r in results])
     print(f"{label}: image ratio {a['mean_a'] / a['mean_b']:.4f} (se {a['mean_se'] / a['mean_b']:.4f}), max |z| {a['max_abs_z']:.2f} < {a['threshold']:.2f}; "
