@@ -847,16 +847,24 @@ def test_kind_left_out_gives_no_sample(cl_env):
     np.testing.assert_allclose(out[2, :3], 0.5 / math.pi * 0.8, rtol=1e-6)
 
 
-@pytest.mark.parametrize("spec", ORACLE_SPECS + DELTA_SPECS, ids=str)
-def test_no_nonfinite_values_at_the_edges(bk, rng, spec):
-    """Grazing and normal incidence, random numbers at the ends of [0, 1): never NaN or Inf (the
-    renderer counts non-finite samples and must report none)."""
-    n = 4000
+def edge_incidences(n: int, rng) -> np.ndarray:
+    """n uniform directions whose first 1000 are 200 each at |cos| 1e-7, 1e-5, 1e-3, 1e-2 and 1
+    (alternately above and below): the grazing and normal incidences where a lobe's formulas
+    divide by small numbers."""
     wi = uniform_sphere(n, rng)
     for j, z in enumerate([1e-7, 1e-5, 1e-3, 1e-2, 1.0]):
         rows = slice(j * 200, j * 200 + 200)
         xy = wi[rows, :2] / np.linalg.norm(wi[rows, :2], axis=1, keepdims=True) * math.sqrt(1 - z * z)
         wi[rows] = np.column_stack([xy, np.where(np.arange(200) % 2, z, -z)])
+    return wi
+
+
+@pytest.mark.parametrize("spec", ORACLE_SPECS + DELTA_SPECS, ids=str)
+def test_no_nonfinite_values_at_the_edges(bk, rng, spec):
+    """Grazing and normal incidence, random numbers at the ends of [0, 1): never NaN or Inf (the
+    renderer counts non-finite samples and must report none)."""
+    n = 4000
+    wi = edge_incidences(n, rng)
     ends = np.array([0.0, 0.5, 1.0 - 2.0**-24])
     rnd = rng.random((n, 3))
     rnd[:2700] = ends[np.array(list(itertools.product(range(3), repeat=3)))[rng.integers(0, 27, 2700)]]

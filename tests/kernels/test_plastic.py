@@ -25,6 +25,7 @@ from test_bsdf import (  # noqa: F401  (bk is a fixture)
     _hemisphere_quadrature,
     bk,
     direction,
+    edge_incidences,
     np_fresnel_dielectric,
     seed_for,
     uniform_sphere,
@@ -404,11 +405,7 @@ def test_plastic_is_not_a_delta_bsdf(bk):
 @pytest.mark.parametrize("spec", SPECS, ids=str)
 def test_no_nonfinite_values_at_the_edges(bk, rng, spec):
     n = 3000
-    wi = uniform_sphere(n, rng)
-    for j, z in enumerate([1e-7, 1e-5, 1e-3, 1e-2, 1.0]):
-        rows = slice(j * 200, j * 200 + 200)
-        xy = wi[rows, :2] / np.linalg.norm(wi[rows, :2], axis=1, keepdims=True) * math.sqrt(1 - z * z)
-        wi[rows] = np.column_stack([xy, np.where(np.arange(200) % 2, z, -z)])
+    wi = edge_incidences(n, rng)
     ends = np.array([0.0, 0.5, 1.0 - 2.0**-24])
     rnd = rng.random((n, 3))
     rnd[:1500] = ends[rng.integers(0, 3, (1500, 3))]
