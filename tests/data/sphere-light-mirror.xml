@@ -1,7 +1,7 @@
 <?xml version="1.0" encoding="utf-8"?>
 <!-- A small sphere emitter (radius 0.4, about 8 units from the scene) over a rough aluminium
      mirror (GGX, alpha 0.08) and a diffuse floor: the light-sampling variance scene of
-     bench/sphere_light_variance.py. Renders the same in Mitsuba 3. -->
+     the variance-parity suite of bench/pt_throughput.py. Renders the same in Mitsuba 3. -->
 <scene version="3.0.0">
     <default name="spp" value="256"/>
     <default name="width" value="64"/>

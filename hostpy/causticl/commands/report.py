@@ -234,6 +234,13 @@ def render_mitsuba(path, spp: int, seed: int, width: int, height: int) -> np.nda
     """Mitsuba 3 `scalar_rgb` render of an XML scene at width x height (float64, H x W x 3)."""
     import mitsuba as mi
 
+    return np.array(mi.render(load_mitsuba(path, spp, width, height), seed=seed, spp=spp), dtype=np.float64)[..., :3]
+
+
+def load_mitsuba(path, spp: int, width: int, height: int):
+    """The Mitsuba 3 `scalar_rgb` scene of an XML file at width x height and spp."""
+    import mitsuba as mi
+
     mi.set_variant("scalar_rgb")
     # The scene's own files (meshes, images) are named relative to its folder, which load_string
     # does not know: it is searched first while this scene loads.
@@ -241,9 +248,8 @@ def render_mitsuba(path, spp: int, seed: int, width: int, height: int) -> np.nda
     saved = [resolver[i] for i in range(len(resolver))]
     resolver.prepend(str(Path(path).resolve().parent))
     try:
-        scene = mi.load_string(mitsuba_scene_text(path), spp=str(spp), **mitsuba_size_params(path, width, height))
+        return mi.load_string(mitsuba_scene_text(path), spp=str(spp), **mitsuba_size_params(path, width, height))
     finally:
         resolver.clear()
         for folder in saved:
             resolver.append(folder)
-    return np.array(mi.render(scene, seed=seed, spp=spp), dtype=np.float64)[..., :3]
