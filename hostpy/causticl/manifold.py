@@ -5,7 +5,8 @@
 runs one walk per row: `init` is (N, 2) primary samples on the caster (the SMS seed) or
 (N, K, 3) start positions of a K-vertex chain. The result holds `vertices` (N, K, 3; NaN beyond
 a chain's length), `converged`, `iterations`, `failure` (a cause code, 0 for success; CAUSES
-names them) and `chain_length`.
+names them) and `chain_length`. `stall_steps` > 0 stops a walk whose residual has reached no
+new low in that many iterations (as reuse's walks from records do), as a no_progress failure.
 """
 
 from __future__ import annotations
@@ -78,6 +79,7 @@ def solve(
     constraint: str = "angle",
     twostage: bool = False,
     max_iterations: int = 20,
+    stall_steps: int = 0,
     threshold: float = 1e-5,
     device=None,
     walk_fp64: bool = False,
@@ -120,6 +122,7 @@ def solve(
         np.int32(constraint == "halfvector"),
         np.int32(twostage),
         np.int32(max_iterations),
+        np.int32(stall_steps),
         np.float32(threshold),
         bv,
         bi,

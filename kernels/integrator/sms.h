@@ -72,7 +72,8 @@ typedef struct {
 #define SMS_STAT_WEIGHT_REMOVED 29  // float bits: luminance of what the clamp removed
 #define SMS_STAT_EXPLORE_WALKS 30      // phase 2: walks of the fresh trials (in walks too)
 #define SMS_STAT_EXPLORE_ITERATIONS 31  // the Newton iterations of those walks
-#define SMS_STATS_N 32
+#define SMS_STAT_STALLED 32  // walks stopped as stalled (WALK_STALLED; in the no_progress failures too)
+#define SMS_STATS_N 33
 
 // Distinct solutions one biased estimate can hold; beyond it new solutions are not summed
 // (counted as SMS_STAT_SOLUTIONS overflow by the host: solutions > capacity never happens

@@ -165,6 +165,7 @@ typedef struct {
     // The solutions this estimate already holds, or 0: a (second-stage) walk whose Newton
     // prediction reaches one of them stops there (WALK_DUPLICATE) instead of converging to it.
     const SolutionSet* known;
+    int stall_steps;  // RS(WalkParams).stall_steps: 0 (never) but for walks from reuse records
 } WalkConfig;
 
 inline WalkConfig walk_config(const SceneData* sc, __global const SMSConfig* cfg) {
@@ -178,6 +179,7 @@ inline WalkConfig walk_config(const SceneData* sc, __global const SMSConfig* cfg
     w.max_depth = cfg->max_depth;
     w.min_seg = WALK_MIN_SEGMENT_REL * sc->consts->scene_radius;
     w.known = 0;
+    w.stall_steps = 0;
     return w;
 }
 
@@ -214,6 +216,13 @@ inline bool vertex_has_normalmap(const SceneData* sc, int material) {
 #endif
 }
 
+// A stalled walk is a failure to progress; the stats count stalls apart too.
+inline int stalled_as_failure(int e, int* st) {
+    if (e != WALK_STALLED) return e;
+    stat_add(st, SMS_STAT_STALLED, 1);
+    return WALK_NO_PROGRESS;
+}
+
 // One manifold walk toward the light point lp: trace the seed chain from x0 along `dir` (its
 // first hit must be `caster`), then the two-stage walk where casters carry normal maps, else a
 // single walk. `seed_ok` tells whether Newton started at all (a seed ray that misses the caster
@@ -229,6 +238,7 @@ SIMD_SAFE_INLINE int sms_walk_from(const SceneData* sc, const Receiver* rc, vec3
     wp.known_k = 0;
     wp.known_n = 0;
     wp.known_threshold = wc->uniqueness;
+    wp.stall_steps = wc->stall_steps;
     RS(ChainSpec) spec;
     spec.k = 0;
     for (int i = 0; i < MAX_CHAIN; ++i) {
@@ -253,7 +263,7 @@ SIMD_SAFE_INLINE int sms_walk_from(const SceneData* sc, const Receiver* rc, vec3
     }
     int it = 0;
     if (twostage) {
-        e = RS(walk)(sc, x0, rc->ng0, rc->prim0, rxl, lp->directional, &spec, ch, &wp, &it);
+        e = stalled_as_failure(RS(walk)(sc, x0, rc->ng0, rc->prim0, rxl, lp->directional, &spec, ch, &wp, &it), st);
         stat_add(st, SMS_STAT_WALKS_STAGE1, 1);
         stat_add(st, SMS_STAT_ITERATIONS_STAGE1, it);
         stat_add(st, SMS_STAT_ITERATIONS, it);
@@ -279,7 +289,7 @@ SIMD_SAFE_INLINE int sms_walk_from(const SceneData* sc, const Receiver* rc, vec3
         wp.known_k = wc->known->k;
         wp.known_n = wc->known->n;
     }
-    e = RS(walk)(sc, x0, rc->ng0, rc->prim0, rxl, lp->directional, &spec, ch, &wp, &it2);
+    e = stalled_as_failure(RS(walk)(sc, x0, rc->ng0, rc->prim0, rxl, lp->directional, &spec, ch, &wp, &it2), st);
     stat_add(st, SMS_STAT_WALKS, 1);
     stat_add(st, SMS_STAT_WALKS_STAGE2, 1);
     stat_add(st, SMS_STAT_ITERATIONS_STAGE2, it2);

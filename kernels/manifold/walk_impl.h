@@ -296,6 +296,9 @@ inline rfloat2 RS(dsph)(rfloat3 w, rfloat3 dw, rfloat3 ex, rfloat3 ey, rfloat3 e
 // prediction reached a solution the caller already holds (WalkParams.known_*).
 #define WALK_TOO_DEEP 10
 #define WALK_DUPLICATE 11
+// A failure, counted as WALK_NO_PROGRESS and apart (sms_core.h): the residual has not reached a
+// new low for WalkParams.stall_steps iterations.
+#define WALK_STALLED 12
 
 SIMD_SAFE_INLINE int RS(vertex_constraint)(const RS(MVertex)* v, rfloat3 xp, rfloat3 dpp_du, rfloat3 dpp_dv, rfloat3 xn, rfloat3 dpn_du,
                                  rfloat3 dpn_dv, bool next_dir, bool halfvector, rfloat min_seg, rfloat2* C, rfloat4* A, rfloat4* B, rfloat4* N) {
@@ -470,6 +473,9 @@ typedef struct {
     const int* known_k;
     int known_n;
     float known_threshold;  // same_solution's: 1 - cos of the angle between directions
+    // Iterations in a row without a new lowest residual after which the walk has stalled
+    // (WALK_STALLED); 0: never.
+    int stall_steps;
 } RS(WalkParams);
 
 // After convergence: a dielectric vertex must refract and a conductor reflect, judged with the
@@ -540,6 +546,13 @@ SIMD_SAFE_INLINE bool RS(predicts_known)(const RS(Chain)* ch, rfloat3 x0, const 
     return false;
 }
 
+// The square of the largest vertex constraint's norm (what converged() compares with the threshold).
+SIMD_SAFE_INLINE rfloat RS(residual2)(const RS(ChainSystem)* sys, int k) {
+    rfloat r = RL(0.0);
+    for (int i = 0; i < k; ++i) r = r_max(r, sys->C[i].x * sys->C[i].x + sys->C[i].y * sys->C[i].y);
+    return r;
+}
+
 SIMD_SAFE_INLINE bool RS(converged)(const RS(ChainSystem)* sys, int k, rfloat thr) {
     for (int i = 0; i < k; ++i)
         if (!(RS(rdot)((rfloat3)(sys->C[i].x, sys->C[i].y, RL(0.0)), (rfloat3)(sys->C[i].x, sys->C[i].y, RL(0.0))) < thr * thr)) return false;
@@ -552,8 +565,11 @@ SIMD_SAFE_INLINE bool RS(converged)(const RS(ChainSystem)* sys, int k, rfloat th
 // reprojection halves the step (one iteration each); a successful one lets it grow back.
 // Convergence is tested before every step, so a start that already satisfies the constraints
 // succeeds with zero iterations, and after the last allowed step; a Newton step below the
-// resolution of the positions, once taken, is convergence too (WALK_RESOLUTION_ULPS). Returns a
-// WALK_* cause; *iterations counts the steps tried.
+// resolution of the positions, once taken, is convergence too (WALK_RESOLUTION_ULPS). With
+// wp->stall_steps, a walk whose residual has not reached a new low in that many iterations stops
+// (WALK_STALLED): near a regular root Newton's residual falls at every step, near a fold to about a
+// quarter at each, and a walk toward no solution wanders. Returns a WALK_* cause; *iterations
+// counts the steps tried.
 SIMD_SAFE_INLINE int RS(walk)(const SceneData* sc, rfloat3 x0, vec3 x0_ng, int x0_prim, rfloat3 xl, bool xl_dir, RS(ChainSpec)* spec, RS(Chain)* ch,
                     const RS(WalkParams)* wp, int* iterations) {
     rfloat3 z = (rfloat3)(RL(0.0));
@@ -563,6 +579,8 @@ SIMD_SAFE_INLINE int RS(walk)(const SceneData* sc, rfloat3 x0, vec3 x0_ng, int x
     int it = 0;
     bool at_resolution = false;
     RS(ChainSystem) sys;
+    rfloat best = RL(0.0);
+    int stalled = 0;
     for (;;) {
         *iterations = it;
         int err = RS(chain_system)(ch, x0, xl, xl_dir, z, z, wp->halfvector, wp->min_seg, &sys);
@@ -581,6 +599,15 @@ SIMD_SAFE_INLINE int RS(walk)(const SceneData* sc, rfloat3 x0, vec3 x0_ng, int x
             return RS(event_types_ok)(ch, x0, xl, xl_dir) ? WALK_OK : WALK_WRONG_EVENT;
         }
         if (RS(predicts_known)(ch, x0, dx, wp)) return WALK_DUPLICATE;
+        if (wp->stall_steps > 0 && !small) {
+            rfloat r = RS(residual2)(&sys, ch->k);
+            if (it == 0 || r < best) {
+                best = r;
+                stalled = 0;
+            } else if (++stalled >= wp->stall_steps) {
+                return WALK_STALLED;
+            }
+        }
         if (it >= wp->max_iterations) return small ? WALK_SINGULAR : WALK_BUDGET;
         // This last step is still taken: it lands within rounding noise of the solution.
         at_resolution = RS(step_below_resolution)(ch, dx);

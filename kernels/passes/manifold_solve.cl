@@ -11,7 +11,7 @@
 inline vec3 api_origin(vec3 p, vec3 dir) { return offset_ray_origin(p, dir, dir); }
 
 __kernel void manifold_solve(SCENE_ARGS, __global const float4* shading_points, __global const float4* light_points, __global const float4* init, int init_mode,
-                             int init_k, int caster, int halfvector, int twostage, int max_iterations, float threshold, __global float4* out_vertices,
+                             int init_k, int caster, int halfvector, int twostage, int max_iterations, int stall_steps, float threshold, __global float4* out_vertices,
                              __global int* out_info, int n) {
     int gid = get_global_id(0);
     if (gid >= n) return;
@@ -53,6 +53,7 @@ __kernel void manifold_solve(SCENE_ARGS, __global const float4* shading_points, 
     wc.max_depth = -1;
     wc.min_seg = WALK_MIN_SEGMENT_REL * sc.consts->scene_radius;
     wc.known = 0;
+    wc.stall_steps = stall_steps;
     int st[SMS_STATS_N];
     for (int i = 0; i < SMS_STATS_N; ++i) st[i] = 0;
     Rng rng = rng_make((uint)gid, 0u, 0x51ed270bu);

@@ -25,6 +25,11 @@
 // REUSE_RANGE_STARTS distinct ones of the other pixels of its range.
 #define REUSE_RANGE_STARTS 64
 #define REUSE_MAX_STARTS (128 + REUSE_RANGE_STARTS)
+// A walk from a record that goes this many Newton steps without a new lowest residual has
+// stalled (walk_impl.h): most such walks start from a solution that does not exist at this
+// shading point and went on to the budget. On plane 3 cut 0.6 of its 3.2 iterations a walk for
+// 0.46 % of the caustic energy at 256 spp, 4 cut 0.4 for 0.22 % (docs/architecture.md).
+#define REUSE_STALL_STEPS 4
 // Distinct casters one request draws offset normals for.
 #define REUSE_OFFSETS 8
 // Request depths a pixel keeps an anchor for (one per SMS request of a sample).
@@ -207,6 +212,7 @@ __kernel void reuse_pass(SCENE_ARGS, __global const SMSRequest* requests, int sl
     WalkConfig explore = wc;
     // A walk that starts at a recorded vertex converges in a few steps or not at all.
     wc.max_iterations = cfg->reuse_max_iterations;
+    wc.stall_steps = REUSE_STALL_STEPS;
     int st[SMS_STATS_N];
     for (int i = 0; i < SMS_STATS_N; ++i) st[i] = 0;
     int w = sc.cam->width, h = sc.cam->height;

@@ -172,3 +172,43 @@ def test_ring_three_solutions(rng):
     dist = np.linalg.norm(found[:, None, :] - expected[None], axis=2)
     assert np.all(dist.min(axis=0) < 1e-2), dist.min(axis=0)
     assert np.all(dist.min(axis=1) < 1e-2), "a converged walk found a fourth solution"
+
+
+def test_stall_rule_leaves_regular_roots_alone(rng):
+    """Near a regular root Newton's residual falls at every step, so from starts near the solution
+    (as reuse's walks from records start) even the strictest stall rule, one iteration without a
+    new low, keeps every walk on the mirror's closed-form solution."""
+    sc, _ = ms.mirror_plane()
+    n = 256
+    x0 = np.c_[rng.uniform(-1, 1, n), rng.uniform(-1, 1, n), rng.uniform(1, 3, n)]
+    xl = np.c_[rng.uniform(-1, 1, n), rng.uniform(-1, 1, n), rng.uniform(1, 3, n)]
+    exact = np.array([ref.mirror_point_plane(a, b, np.zeros(3), np.array([0, 0, 1.0])) for a, b in zip(x0, xl)])
+    start = exact + np.c_[rng.uniform(-0.05, 0.05, (n, 2)), np.zeros(n)]
+    out = manifold.solve(sc, x0, xl, start[:, None, :], stall_steps=1)
+    assert out["converged"].all(), np.bincount(out["failure"])
+    err = np.linalg.norm(out["vertices"][:, 0] - exact, axis=1)
+    assert err.max() < 1e-4 * 4.0  # scene scale: the 4-unit mirror
+
+
+def test_stalled_walks_stop_early_and_converged_ones_are_unchanged(rng):
+    """On a bumpy normal map many walks from random starts wander without converging. With a
+    stall rule of s iterations each of them stops (as no_progress) once s iterations in a row
+    brought no new lowest residual, long before the budget; a walk that converges is the same
+    walk with or without the rule (the rule only ends walks), so it reaches the same vertex."""
+    sc, _ = ms.normalmapped_plane(slope_std=0.3)
+    n = 512
+    x0 = np.c_[rng.uniform(-1, 1, n), rng.uniform(-1, 1, n), rng.uniform(1, 3, n)]
+    xl = np.c_[rng.uniform(-1, 1, n), rng.uniform(-1, 1, n), rng.uniform(1, 3, n)]
+    u = rng.random((n, 2))
+    budget, stall = 40, 2
+    free = manifold.solve(sc, x0, xl, u, max_iterations=budget)
+    held = manifold.solve(sc, x0, xl, u, max_iterations=budget, stall_steps=stall)
+    wandered = free["failure"] == manifold.CAUSES.index("budget")
+    stopped = held["failure"] == manifold.CAUSES.index("no_progress")
+    assert wandered.sum() > 10, "no wandering walk to stop"
+    assert stopped[wandered].mean() > 0.9
+    assert held["iterations"][stopped].mean() < budget / 4
+    both = held["converged"]
+    assert np.all(free["converged"][both])
+    assert np.array_equal(free["iterations"][both], held["iterations"][both])
+    np.testing.assert_array_equal(free["vertices"][both, 0], held["vertices"][both, 0])

@@ -27,7 +27,7 @@ structs.register(
 # The kernels' numbers (kernels/integrator/sms.h, SMS_*): tests/integrators/test_kernel_constants.py
 # has a kernel write its own values and compares them with these.
 SMS_REQUESTS_PER_SAMPLE = 2
-SMS_STATS_N = 32
+SMS_STATS_N = 33
 STAT = {
     "walks": 0,
     "successes": 1,
@@ -51,6 +51,7 @@ STAT = {
     "weight_removed": 29,
     "explore_walks": 30,
     "explore_iterations": 31,
+    "stalled": 32,
 }
 # Slots that hold float bits (luminance sums), summed as floats; the totals are float64 for all.
 FLOAT_STATS = [STAT["weight_full"], STAT["weight_removed"]]
@@ -125,6 +126,9 @@ def manifold_stats(totals: np.ndarray) -> dict:
         "explore_walks": int(t[STAT["explore_walks"]]),
         "newton_iterations_mean_explore": mean("explore_iterations", "explore_walks"),
         "newton_iterations_mean_recorded": _ratio(t[STAT["iterations"]] - t[STAT["explore_iterations"]], walks - t[STAT["explore_walks"]]),
+        # Walks stopped because their residual stopped falling (in failures' no_progress too):
+        # reuse's walks from records (kernels/passes/reuse.cl, REUSE_STALL_STEPS).
+        "stalled": int(t[STAT["stalled"]]),
     }
 
 

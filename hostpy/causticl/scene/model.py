@@ -331,7 +331,8 @@ class ReuseParams:
     temporal_phase1_spp: int = 1
     # Budget of a phase-2 walk. It starts at a recorded solution of a neighbour and converges in a
     # few steps or not at all: at 10 the plane and ring scenes keep over 99% of the solutions a
-    # budget of 20 finds, for a third fewer iterations. None = sms.max_iterations.
+    # budget of 20 finds, for a third fewer iterations (14 % fewer on plane since stalled walks
+    # stop early, kernels/passes/reuse.cl). None = sms.max_iterations.
     max_iterations: int | None = 10
     # Progressive reuse: the solutions phase 2 finds that a pixel's records do not lead to join
     # its records, so the record set grows with the samples and the estimate converges to the
