@@ -4,7 +4,8 @@ vertices and use only the second stage), beside the paper's numbers, and walk su
 `reuse` counts the walks started from records (the paper's reuse walks), walks stopped as
 duplicates included; `reuse completed` leaves out the walks stopped at their first iterations
 because Newton predicted a solution the request already held (most of the starts of a range are
-one solution seen from neighbouring pixels), so it is the cost of a walk that runs. Progressive
+one solution seen from neighbouring pixels), so it is the cost of a walk that runs; `stalled` is
+the share of the walks stopped because their residual stopped falling. Progressive
 reuse's fresh trials are biased SMS trials, not reuse walks: `explore` is their mean and `reuse
 all` the mean over every phase-2 walk; `fixed records` is reuse without progressive records.
 
@@ -51,6 +52,7 @@ def main() -> None:
                 "reuse all": ru["newton_iterations_mean"],
                 "fixed records": fixed["newton_iterations_mean"],
                 "stopped as duplicate": ru["stopped_as_duplicate"] / max(ru["walks"], 1),
+                "stalled": ru["stalled"] / max(ru["walks"], 1),
                 "reuse (budget 20)": ru20["newton_iterations_mean"],
                 "paper sms1": paper[0],
                 "paper sms2": paper[1],
