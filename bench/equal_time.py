@@ -1,4 +1,4 @@
-"""Equal-time comparison at the design's bench resolutions: pt, sms and reuse each get the same
+"""Equal-time comparison at the bench resolutions (BENCH_SIZE in bench/common.py): pt, sms and reuse each get the same
 wall time on the same device, one after another in one run; RMSE and relMSE against the
 reference (bench/make_references.py), spp reached, and the ratio RMSE(reuse) / RMSE(sms).
 RMSE against the reference, also without the reference's own noise (its variance subtracted),

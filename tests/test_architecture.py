@@ -167,7 +167,7 @@ def test_module_and_function_sizes(name):
 # A reference to a document that only one machine has: the sibling folder of the checkout, the
 # numbered sections of a design document that is not in the repository, or an issue tracker's
 # numbers (the code says the point itself).
-_OUTSIDE = re.compile(r"\.\./shared|\bshared/(?:notes|design|paper)|\bdesign(?:\.md)?,? (?:section )?\d|\bnotes,? (?:section |sections )?\d|\bthe notes'|/work/|\b[Ii]ssue \d")
+_OUTSIDE = re.compile(r"\.\./shared|\bshared/(?:notes|design|paper)|\bdesign(?:\.md)?,? (?:section )?\d|\bthe design's\b|\bof the design \(|\bnotes,? (?:section |sections )?\d|\bthe notes'|/work/|\b[Ii]ssue \d")
 _TEXT_SUFFIXES = {".py", ".h", ".cl", ".md", ".toml", ".xml", ".sh", ".txt", ".cfg"}
 # The test that guards the rule names the patterns it looks for.
 _EXEMPT = {Path(__file__).resolve()}

@@ -1,5 +1,6 @@
-"""The command line and API contracts of the design (5.1-5.3): devices, render outputs and stats,
-determinism, kernel-build failures."""
+"""The command line and API contracts that scripts rely on (README; docs/architecture.md,
+"Outputs and their contracts"): devices, render outputs and stats, determinism, kernel-build
+failures."""
 
 import json
 

@@ -134,7 +134,7 @@ def np_bands(h):
 
 
 def np_cell_pdf(data) -> np.ndarray:
-    """(H - 1, W) density the design gives each cell (padding aside): mean corner luminance
+    """(H - 1, W) density envmap.h documents for each cell (padding aside): mean corner luminance
     over the sum of mean corner luminance times solid angle."""
     lum = data.astype(np.float64) @ LUM
     h, w = lum.shape

@@ -99,7 +99,7 @@ def render_sequence(
     keep_stats: bool = True,
 ) -> list[dict]:
     """Renders frames start..start+frames-1; on_frame(frame, result) is called after each.
-    Returns the per-frame stats (the design's keys plus `frame`); keep_stats=False returns an
+    Returns the per-frame stats (the stats JSON's keys plus `frame`); keep_stats=False returns an
     empty list instead, for sequences too long to hold every frame's stats (on_frame sees them)."""
     if frames < 1:
         raise InputError(f"--frames: {frames} must be at least 1")
