@@ -94,6 +94,23 @@ inline float2 m_sincos_pi(float x) {
     float c = 1.0f + x2 * (-0.5f + x2 * (4.1666638e-2f + x2 * (-1.3888378e-3f + x2 * (2.4760495e-5f - x2 * 2.6051615e-7f))));
     return (float2)(s * s_sign, c * c_sign);
 }
+// atan2(y, x) without the builtin call, for sampling code that needs it per sample: the octant
+// folded to a ratio in [0, 1], then to |a| <= tan(pi / 8) by atan a = pi / 4 + atan((a - 1) / (a + 1)),
+// and Cephes' atanf polynomial there. Relative error below 2.1e-7, absolute below 2.8e-7 (float64
+// reference over 1e-9..1e9 ratios); 0 for (0, 0).
+inline float m_atan2_poly(float y, float x) {
+    float ax = m_abs(x), ay = m_abs(y);
+    float mx = m_max(ax, ay), mn = m_min(ax, ay);
+    float a = mx > 0.0f ? mn / mx : 0.0f;
+    bool big = a > 0.41421356f;
+    if (big) a = (a - 1.0f) / (a + 1.0f);
+    float z = a * a;
+    float r = ((((8.05374449538e-2f * z - 1.38776856032e-1f) * z + 1.99777106478e-1f) * z - 3.33329491539e-1f) * z) * a + a;
+    if (big) r += 0.25f * PI_F;
+    if (ay > ax) r = 0.5f * PI_F - r;
+    if (x < 0.0f) r = PI_F - r;
+    return m_copysign(r, y);
+}
 // Sine and cosine of 2*pi*u for u in [0, 1).
 inline float2 m_sincos_2pi(float u) { return m_sincos_pi(TWO_PI_F * u - PI_F) * -1.0f; }
 

@@ -18,11 +18,13 @@
 #define SHAPE_BOUNCER 8       // may appear as a later vertex of a specular chain
 #define SHAPE_HAS_NORMALS 16  // mesh with vertex normals (interpolated shading normals)
 #define SHAPE_HAS_UV 32       // mesh with texture coordinates
+#define SHAPE_PERPENDICULAR_EDGES 64  // rectangle not sheared: a light on it is sampled by solid angle
 
 // An analytic primitive: exact shape parameters, because the manifold walk needs exact
 // positions, normals and their derivatives.
 //   rectangle, disk: p(x, y) = center + x * ax + y * ay, (x, y) in [-1, 1]^2 or the unit disk;
-//                    az = unit normal (before flip); local coordinates x = dot(inv_x, p - center).
+//                    ax.w, ay.w = |ax|, |ay|; az = unit normal (before flip); local coordinates
+//                    x = dot(inv_x, p - center).
 //   sphere:  center.xyz, radius center.w; ax, ay, az = unit object axes (uv frame).
 //   cylinder: center = p0, radius center.w; az = unit axis, length az.w; ax, ay = unit object axes.
 typedef struct {

@@ -27,6 +27,14 @@ inline float area_light_pdf(const SceneData* sc, int li, vec3 ref, vec3 p, vec3 
         if (om > 0.0f) return L->select_pdf / (TWO_PI_F * om);
     }
 #endif
+#ifdef HAS_RECTANGLE
+    // A rectangle is sampled uniformly in the solid angle it subtends (light_sample) where it is
+    // large for its distance and its solid angle neither too small nor too large to sample in
+    // float32 (sph_rect_sampled): the same test on the same inputs here.
+    __global const AnalyticPrim* rect = true_rectangle(sc, L->shape);
+    SphRect sr;
+    if (rect && sph_rect_sampled(rect, ref, &sr)) return L->select_pdf * (1.0f / sr.solid_angle);
+#endif
     vec3 d = p - ref;
     float dist2 = v3_len2(d);
     float cos_l = m_abs(v3_dot(n, d)) / m_sqrt(dist2);
@@ -73,10 +81,27 @@ SIMD_SAFE_INLINE LightSample light_sample(const SceneData* sc, vec3 ref, float u
 #ifdef HAS_AREA_LIGHT
     case LIGHT_AREA: {
         // Spheres seen from outside: the cone they subtend, uniformly in solid angle (Mitsuba 3's
-        // sphere sample_direction); area sampling put half the points on the far side. Every
-        // other shape, and a sphere seen from inside, by area.
+        // sphere sample_direction); area sampling put half the points on the far side.
+        // Rectangles: the solid angle they subtend (Urena et al.; Mitsuba 3 samples them by
+        // area), where area sampling leaves the cosine and distance at the light to the
+        // estimate. Every other shape, a sphere seen from inside and a rectangle small for its
+        // distance or of too small or large a solid angle (sph_rect_sampled), by area.
         float cone_pdf = 0.0f;
         PositionSample ps;
+#ifdef HAS_RECTANGLE
+        __global const AnalyticPrim* rect = true_rectangle(sc, L->shape);
+        if (rect) {
+            __global const ShapeInfo* shp = &sc->surf.shapes[L->shape];
+            // Behind the emitting side nothing arrives, as the area sample below would find.
+            vec3 n_emit = v3_from4(rect->az) * ((shp->flags & SHAPE_FLIP_NORMALS) ? -1.0f : 1.0f);
+            if (!(v3_dot(ref - v3_from4(rect->center), n_emit) > 0.0f)) return ls;
+            SphRect sr;
+            if (sph_rect_sampled(rect, ref, &sr)) {
+                ps = sph_rect_sample(shp, rect, &sr, u);
+                cone_pdf = 1.0f / sr.solid_angle;
+            }
+        }
+#endif
 #ifdef HAS_SPHERE
         vec3 c;
         float r;
@@ -87,9 +112,8 @@ SIMD_SAFE_INLINE LightSample light_sample(const SceneData* sc, vec3 ref, float u
                 cone_pdf = 1.0f / (TWO_PI_F * om);
             }
         }
-        if (!(cone_pdf > 0.0f))
 #endif
-            ps = sample_shape(sc, L->shape, u, u_rest);
+        if (!(cone_pdf > 0.0f)) ps = sample_shape(sc, L->shape, u, u_rest);
         vec3 d = ps.p - ref;
         float dist2 = v3_len2(d);
         float dist = m_sqrt(dist2);

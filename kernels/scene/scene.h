@@ -9,6 +9,9 @@
 #include "geometry/ray.h"
 #include "geometry/interaction.h"
 #include "geometry/sample_shape.h"
+#ifdef HAS_RECTANGLE
+#include "geometry/spherical_rectangle.h"
+#endif
 #include "scene/texture.h"
 #ifdef HAS_ENVMAP
 #include "scene/envmap.h"
@@ -66,6 +69,16 @@ inline PositionSample sample_shape(const SceneData* sc, int shape, float2 u, flo
 #endif
     return sample_analytic(shp, &sc->surf.analytic[shp->prim_begin], u);
 }
+
+#ifdef HAS_RECTANGLE
+// The primitive of shape `shape` when it is a rectangle with perpendicular edges (a light on it
+// is sampled by the solid angle it subtends), else 0.
+inline __global const AnalyticPrim* true_rectangle(const SceneData* sc, int shape) {
+    __global const ShapeInfo* shp = &sc->surf.shapes[shape];
+    if (shp->kind != SHAPE_RECTANGLE || !(shp->flags & SHAPE_PERPENDICULAR_EDGES)) return 0;
+    return &sc->surf.analytic[shp->prim_begin];
+}
+#endif
 
 #ifdef HAS_SPHERE
 // A sphere's centre and radius when shape `shape` is a sphere with outward normals, else false.

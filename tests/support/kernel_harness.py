@@ -8,9 +8,9 @@ import pyopencl as cl
 from causticl.opencl import program
 
 
-def build(cl_env, source: str, defines: dict | None = None, name: str = "test_kernel.cl"):
+def build(cl_env, source: str, defines: dict | None = None, name: str = "test_kernel.cl", generated: dict | None = None):
     device, ctx, _ = cl_env
-    return program.build(ctx, device, [(name, source)], defines or {})
+    return program.build(ctx, device, [(name, source)], defines or {}, generated=generated)
 
 
 def run(cl_env, built, kernel: str, global_size: int, *args):

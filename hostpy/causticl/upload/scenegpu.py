@@ -26,6 +26,7 @@ from causticl.opencl.constants import (
     SHAPE_HAS_NORMALS,
     SHAPE_HAS_UV,
     SHAPE_KIND,
+    SHAPE_PERPENDICULAR_EDGES,
     SHAPE_RECEIVER,
 )
 from causticl.scene.infer import scene_diagonal, shape_area
@@ -114,7 +115,7 @@ def analytic_prim(s: Shape) -> np.ndarray:
         c, ax, ay = m[:3, 3], m[:3, 0], m[:3, 1]
         minv = np.linalg.inv(m[:3, :3])
         n = _unit(minv.T @ np.array([0.0, 0.0, 1.0]))  # normals transform by the inverse transpose
-        p["center"], p["ax"], p["ay"], p["az"] = _f4(c), _f4(ax), _f4(ay), _f4(n)
+        p["center"], p["ax"], p["ay"], p["az"] = _f4(c), _f4(ax, np.linalg.norm(ax)), _f4(ay, np.linalg.norm(ay)), _f4(n)
         p["inv_x"], p["inv_y"] = _f4(minv[0]), _f4(minv[1])
     elif s.kind == "sphere":
         ax, ay, az = _orthonormal_axes(m)
@@ -230,8 +231,21 @@ class _Geometry:
     num_triangles: int = 0
 
 
+# A rectangle whose edges meet within this cosine of a right angle is sampled by solid angle as a
+# rectangle: a rotation's columns are perpendicular to ~1e-16, any shear a scene means is far larger.
+RECT_PERPENDICULAR_COS = 1e-9
+
+
+def rectangle_edges_perpendicular(s: Shape) -> bool:
+    m = np.asarray(s.to_world, dtype=np.float64)
+    ax, ay = m[:3, 0], m[:3, 1]
+    return abs(float(np.dot(ax, ay))) <= RECT_PERPENDICULAR_COS * float(np.linalg.norm(ax) * np.linalg.norm(ay))
+
+
 def _shape_flags(s: Shape, scene: Scene) -> int:
     flags = 0
+    if s.kind == "rectangle" and rectangle_edges_perpendicular(s):
+        flags |= SHAPE_PERPENDICULAR_EDGES
     if s.flip_normals:
         flags |= SHAPE_FLIP_NORMALS
     if shape_is_caster(s, scene):
