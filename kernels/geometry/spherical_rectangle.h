@@ -19,29 +19,32 @@
 #include "geometry/sample_shape.h"
 
 // Below this solid angle the light is sampled by area: the angle offsets of the sampling are
-// known to ~1e-7 rad absolute, a 1e-4 relative error of the sample distribution here, while
-// area sampling is within a few percent of uniform in solid angle for so small a light.
+// known to ~1e-7 rad absolute, a 1e-4 relative error of the sample distribution here, and so
+// small a light is nearly as well sampled by area.
 #define SPH_RECT_MIN_SOLID_ANGLE 1e-3f
 // Above it (a point within ~1 % of the hemisphere, all but touching the rectangle) too: the
 // edge planes nearly contain the rectangle and the inversion for x loses its precision.
 #define SPH_RECT_MAX_SOLID_ANGLE 6.2f
 // A rectangle whose half-diagonal is below this fraction of its distance is sampled by area: the
 // area density's cos / d^2 then varies by ~15 % (rms, seen at 45 degrees) across it, too little
-// of a path's variance for the ~2x cost of the solid-angle sample to pay (scenes/box.xml's floor
-// sees its light at 0.18: no measurable gain there, 20 % fewer samples/s).
+// of a path's variance to pay for the solid-angle setup and sample (scenes/box.xml's floor sees
+// its light at 0.18: sampled by solid angle from everywhere, box had 0.3 % less variance and
+// 20 % fewer samples/s).
 #define SPH_RECT_MIN_SIZE_RATIO 0.3f
 // And below this height over the rectangle's plane, in units of its farthest extent from the
-// point's foot on the plane: x = h s / sqrt(1 - s^2) and y likewise divide by square roots of
-// 1 - s^2 = h^2 / (x^2 + h^2), whose float32 rounding (2e-2 of the position at 1 / 470) stays
-// below 1e-4 here; light arrives at so grazing a point nearly along the rectangle's plane.
+// point's foot on the plane: the sampler's x = h s / sqrt(1 - s^2) (y alike) divides by
+// 1 - s^2 = h^2 / (x^2 + h^2), which float32 knows to ~1e-7 absolute. At a height of 1/470 the
+// samples missed their distribution by 2 % (measured); here by ~3e-5. Light reaches so grazing a
+// point nearly along the rectangle's plane, where its cosine is small.
 #define SPH_RECT_MIN_HEIGHT 0.05f
 
-// The rectangle as seen from one reference point; lengths in units of `scale`, which keeps the
-// products of the solid-angle formula (sixth powers of distances) in float range.
+// The rectangle as seen from one reference point, in the frame of its edges with the point at the
+// origin; lengths in units of the farthest extent from the point's foot on the plane (or of h if
+// larger), which keeps the products of the solid-angle formula (sixth powers) in float range.
 typedef struct {
     float x0, x1, y0, y1, h;
     float r00, r01;      // distances to the corners (x0, y0) and (x0, y1)
-    float cx, cy;        // the rectangle's centre
+    float cx, cy;        // its centre
     float hx, hy;        // its half-widths
     float solid_angle;   // 0 when the point lies in the rectangle's plane
 } SphRect;
@@ -87,8 +90,7 @@ inline SphRect sph_rect_setup(__global const AnalyticPrim* ap, vec3 ref) {
 
 // Whether the light samples rectangle `ap` by solid angle from ref, with *r its setup then:
 // light_sample and area_light_pdf both decide by this on the same inputs. The size test comes
-// first, so that a small or far rectangle costs no setup. (The setup's unit is the farthest
-// extent or h, whichever is larger.)
+// first, so that a small or far rectangle costs no setup; h is in the setup's unit.
 inline bool sph_rect_sampled(__global const AnalyticPrim* ap, vec3 ref, SphRect* r) {
     float size2 = ap->ax.w * ap->ax.w + ap->ay.w * ap->ay.w;
     if (!(size2 >= m_sqr(SPH_RECT_MIN_SIZE_RATIO) * v3_len2(v3_from4(ap->center) - ref))) return false;
