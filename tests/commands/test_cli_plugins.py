@@ -5,24 +5,16 @@ Their agreement with Mitsuba 3 is tested per plugin in tests/integrators/ and te
 
 import numpy as np
 import pytest
-from envmaps import write_map
+from envmaps import write_height_map, write_map
 from mitsuba_oracle import scene_header, write
-
-
-def _height_map(folder) -> None:
-    oiio = pytest.importorskip("OpenImageIO")
-    img = (np.random.default_rng(1).random((8, 8)) * 255).round().astype(np.uint8)[..., None]
-    out = oiio.ImageOutput.create(str(folder / "h.png"))
-    out.open(str(folder / "h.png"), oiio.ImageSpec(8, 8, 1, "uint8"))
-    out.write_image(img)
-    out.close()
 
 
 def test_causticl_render_of_a_scene_with_every_added_plugin(tmp_path):
     from causticl.commands.cli import main as cli_main
     from causticl.imageio import read_image
 
-    _height_map(tmp_path)
+    pytest.importorskip("OpenImageIO")
+    write_height_map(tmp_path / "h.png", 8, seed=1)
     sky = np.ones((8, 16, 3), np.float32) * np.linspace(0.2, 1.0, 8, dtype=np.float32)[:, None, None]
     write_map(tmp_path / "sky.exr", sky)
     text = scene_header(12, 8, fov=50, lookat='origin="0, 2, 5" target="0, 0.5, 0"') + """

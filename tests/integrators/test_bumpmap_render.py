@@ -12,6 +12,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from envmaps import write_height_map
 from mitsuba_oracle import scene_header, write
 from test_plastic_render import SMS_SCENE as PLASTIC_SMS_SCENE
 
@@ -19,14 +20,8 @@ W, H = 32, 24
 
 
 def _height_map(folder) -> None:
-    """A 16 x 16 8-bit gray height field of independent texels: the tilt changes at every texel
-    edge, which is where a wrong gradient would show."""
-    oiio = pytest.importorskip("OpenImageIO")
-    img = (np.random.default_rng(4).random((16, 16)) * 255).round().astype(np.uint8)[..., None]
-    out = oiio.ImageOutput.create(str(folder / "h.png"))
-    out.open(str(folder / "h.png"), oiio.ImageSpec(16, 16, 1, "uint8"))
-    out.write_image(img)
-    out.close()
+    pytest.importorskip("OpenImageIO")
+    write_height_map(folder / "h.png", 16, seed=4)
 
 
 def _height(folder, to_uv: str = "") -> str:

@@ -1,4 +1,5 @@
-"""Environment map files for the tests: any suffix causticl's readers and Mitsuba 3 both take."""
+"""Image files for the tests: environment maps in any suffix causticl's readers and Mitsuba 3 both
+take, and 8-bit height maps for bump mapping."""
 
 from __future__ import annotations
 
@@ -23,5 +24,19 @@ def write_map(path, data: np.ndarray) -> Path:
     if out is None or not out.open(str(path), oiio.ImageSpec(data.shape[1], data.shape[0], 3, "float")):
         raise OSError(f"cannot write {path}: {oiio.geterror()}")
     out.write_image(data)
+    out.close()
+    return path
+
+
+def write_height_map(path, size: int, seed: int) -> Path:
+    """A size x size 8-bit gray height field of independent texels: the tilt changes at every
+    texel edge, which is where a wrong gradient would show."""
+    import OpenImageIO as oiio
+
+    path = Path(path)
+    img = (np.random.default_rng(seed).random((size, size)) * 255).round().astype(np.uint8)[..., None]
+    out = oiio.ImageOutput.create(str(path))
+    out.open(str(path), oiio.ImageSpec(size, size, 1, "uint8"))
+    out.write_image(img)
     out.close()
     return path
