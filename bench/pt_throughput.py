@@ -10,7 +10,9 @@ bench/parity/), all measured side by side in one run:
 - the MSE ratio Mitsuba / causticl at equal time that these imply (the throughput ratio over
   the squared RMSE ratio: the error is variance, so MSE falls as 1 / samples); the goal is at
   least 2;
-- with --time T: the MSE of each after T seconds of one run (seed 7), measured directly.
+- with --time T: the MSE of each after T seconds of one run (seed 7), measured directly, the
+  reference's variance taken out (--ref-spp well above what either reaches in T, or that
+  estimate dominates).
 
     python bench/pt_throughput.py [--spp 64] [--runs 8] [--ref-spp 8192] [--size 64] [--time 0]
         [--scenes box,disk-plastic,...]
@@ -131,6 +133,7 @@ def parity(path: Path, w: int, h: int, spp: int, runs: int, ref_spp: int) -> dic
         "5%": lo,
         "95%": hi,
         "ref share": noise / max(b.mean(), 1e-300),
+        "_noise": noise,
         "causticl Ms/s": n / t_ours / 1e6,
         "mitsuba Ms/s": n / t_theirs / 1e6,
         "equal-time mse mitsuba/causticl": (t_theirs / t_ours) * max(b.mean() - noise, 1e-300) / max(a.mean() - noise, 1e-300),
@@ -138,9 +141,10 @@ def parity(path: Path, w: int, h: int, spp: int, runs: int, ref_spp: int) -> dic
     }
 
 
-def equal_time(path: Path, w: int, h: int, seconds: float, ref: np.ndarray) -> dict:
+def equal_time(path: Path, w: int, h: int, seconds: float, ref: np.ndarray, noise: float) -> dict:
     """MSE of each renderer after `seconds` (causticl's time budget; Mitsuba's independent
-    passes until the time is spent)."""
+    passes until the time is spent), the reference's variance `noise` taken out of both: after
+    thousands of samples it is most of what either differs from the reference by."""
     scene = load_scene(path, width=w, height=h)
     ours = render(scene, method="pt", time=seconds, seed=7, progress=False)
     ms = load_mitsuba(path, MITSUBA_PASS_SPP, w, h)
@@ -149,8 +153,8 @@ def equal_time(path: Path, w: int, h: int, seconds: float, ref: np.ndarray) -> d
         img = np.array(mi_render(ms, seed=5000 + k, spp=MITSUBA_PASS_SPP), dtype=np.float64)[..., :3]
         acc = img if acc is None else acc + img
         k += 1
-    mse_ours = float(np.mean((np.asarray(ours.image, np.float64)[..., :3] - ref) ** 2))
-    mse_mi = float(np.mean((acc / k - ref) ** 2))
+    mse_ours = max(float(np.mean((np.asarray(ours.image, np.float64)[..., :3] - ref) ** 2)) - noise, 1e-300)
+    mse_mi = max(float(np.mean((acc / k - ref) ** 2)) - noise, 0.0)
     return {
         f"causticl spp@{seconds:g}s": ours.stats["spp"],
         f"mitsuba spp@{seconds:g}s": k * MITSUBA_PASS_SPP,
@@ -178,9 +182,9 @@ def main(argv=None) -> int:
         path = SUITE[name]
         w, h = size_of(path, args.size)
         row = {"scene": name, **parity(path, w, h, args.spp, args.runs, args.ref_spp)}
-        ref = row.pop("_ref")
+        ref, noise = row.pop("_ref"), row.pop("_noise")
         if args.time > 0:
-            row.update(equal_time(path, w, h, args.time, ref))
+            row.update(equal_time(path, w, h, args.time, ref, noise))
         row["pass"] = "yes" if row["rmse ratio"] <= PARITY_BOUND else "NO"
         rows.append(row)
         print_table([row], list(row))

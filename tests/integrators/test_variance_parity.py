@@ -41,7 +41,7 @@ def test_pt_variance_parity_with_mitsuba(name, tmp_path):
         BENCH.write_assets(tmp_path)
     w, h = BENCH.size_of(path, 64)
     m = BENCH.parity(path, w, h, spp=64, runs=32, ref_spp=4096)
-    m.pop("_ref")
+    m.pop("_ref"), m.pop("_noise")
     print(name, m)
     assert abs(m["mean ratio"] - 1.0) < 4 * m["mean se"] + 2e-3
     assert m["5%"] <= BENCH.PARITY_BOUND
