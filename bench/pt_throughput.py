@@ -12,7 +12,8 @@ bench/parity/), all measured side by side in one run:
   least 2;
 - with --time T: the MSE of each after T seconds of one run (seed 7), measured directly, the
   reference's variance taken out (--ref-spp well above what either reaches in T, or that
-  estimate dominates).
+  estimate dominates); and the ratio the spp each reached in T implies with the variances of
+  the runs above.
 
     python bench/pt_throughput.py [--spp 64] [--runs 8] [--ref-spp 8192] [--size 64] [--time 0]
         [--scenes box,disk-plastic,...]
@@ -185,6 +186,10 @@ def main(argv=None) -> int:
         ref, noise = row.pop("_ref"), row.pop("_noise")
         if args.time > 0:
             row.update(equal_time(path, w, h, args.time, ref, noise))
+            # The spp each reached in T seconds with the variances of the 32 runs: the equal-time
+            # MSE ratio without the scatter of one run's rare bright samples.
+            spp_ratio = row[f"causticl spp@{args.time:g}s"] / row[f"mitsuba spp@{args.time:g}s"]
+            row[f"mse mitsuba/causticl@{args.time:g}s from spp"] = spp_ratio / row["rmse ratio"] ** 2
         row["pass"] = "yes" if row["rmse ratio"] <= PARITY_BOUND else "NO"
         rows.append(row)
         print_table([row], list(row))
