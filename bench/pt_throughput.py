@@ -15,7 +15,7 @@ bench/parity/), all measured side by side in one run:
   estimate dominates); and the ratio the spp each reached in T implies with the variances of
   the runs above.
 
-    python bench/pt_throughput.py [--spp 64] [--runs 8] [--ref-spp 8192] [--size 64] [--time 0]
+    python bench/pt_throughput.py [--spp 64] [--runs 32] [--ref-spp 8192] [--size 64] [--time 0]
         [--scenes box,disk-plastic,...]
 """
 
@@ -166,7 +166,7 @@ def equal_time(path: Path, w: int, h: int, seconds: float, ref: np.ndarray, nois
 def main(argv=None) -> int:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--spp", type=int, default=64)
-    ap.add_argument("--runs", type=int, default=8, help="independent runs of each renderer")
+    ap.add_argument("--runs", type=int, default=32, help="independent runs of each renderer")
     ap.add_argument("--ref-spp", type=int, default=8192)
     ap.add_argument("--size", type=int, default=64, help="image width (height follows: square or 4:3)")
     ap.add_argument("--time", type=float, default=0.0, help="equal-time budget per renderer (0: skip)")
