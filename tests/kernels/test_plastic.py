@@ -9,6 +9,7 @@ from __future__ import annotations
 import math
 import types
 from dataclasses import dataclass, replace
+from typing import ClassVar
 
 import numpy as np
 import pytest
@@ -44,10 +45,13 @@ pytestmark = pytest.mark.filterwarnings("ignore::pyopencl.RepeatedKernelRetrieva
 CHECKER_UV = (0.25, 0.25)
 
 
-@dataclass(frozen=True)
+@dataclass(frozen=True, kw_only=True)
 class Plastic:
     """One plastic, in the form both renderers take. specular None: the property left out, so
-    that Mitsuba's default path (no specular texture, s_mean = 1) is the one tested."""
+    that Mitsuba's default path (no specular texture, s_mean = 1) is the one tested. Keyword-only,
+    so that test_roughplastic's RoughPlastic can put its interface first."""
+
+    KIND: ClassVar[str] = "plastic"
 
     diffuse: tuple[float, float, float] = (0.5, 0.5, 0.5)
     specular: tuple[float, float, float] | None = None
@@ -66,7 +70,7 @@ class Plastic:
         return s + ("-nonlinear" if self.nonlinear else "") + ("-twosided" if self.twosided else "")
 
     def model(self) -> model.Material:
-        m = model.Material(kind="plastic", nonlinear=self.nonlinear, twosided=self.twosided)
+        m = model.Material(kind=self.KIND, nonlinear=self.nonlinear, twosided=self.twosided, **self.interface())
         m.int_ior = ior.dielectric_ior(ior.DEFAULT_PLASTIC_INT_IOR if self.int_ior is None else self.int_ior)
         m.ext_ior = ior.dielectric_ior(ior.DEFAULT_EXT_IOR if self.ext_ior is None else self.ext_ior)
         if self.checker:
@@ -91,9 +95,18 @@ class Plastic:
         rec["color"][0, :3] = self.base
         return rec
 
-    def mitsuba_dict(self) -> dict:
-        rgb = lambda v: {"type": "rgb", "value": list(v)}
-        d: dict = {"type": "plastic", "nonlinear": self.nonlinear}
+    def interface(self) -> dict:
+        """The model.Material fields of a rough coating (none for the smooth one)."""
+        return {}
+
+    def mitsuba_interface(self) -> dict:
+        """Mitsuba's properties of a rough coating (none for the smooth one)."""
+        return {}
+
+    def mitsuba_dict(self, **override) -> dict:
+        """Mitsuba's dictionary (mitsuba_bsdf loads it); `override` replaces entries."""
+        rgb = lambda v: {"type": "rgb", "value": list(v)}  # noqa: E731
+        d: dict = {"type": self.KIND, **self.mitsuba_interface(), "nonlinear": self.nonlinear}
         d["diffuse_reflectance"] = {"type": "checkerboard"} if self.checker else rgb(self.diffuse)
         if self.specular is not None:
             d["specular_reflectance"] = rgb(self.specular)
@@ -101,6 +114,7 @@ class Plastic:
             d["int_ior"] = self.int_ior
         if self.ext_ior is not None:
             d["ext_ior"] = self.ext_ior
+        d.update(override)
         return {"type": "twosided", "bsdf": d} if self.twosided else d
 
 

@@ -10,6 +10,7 @@ import functools
 import math
 import types
 from dataclasses import dataclass, replace
+from typing import ClassVar
 
 import numpy as np
 import pytest
@@ -29,7 +30,7 @@ from test_bsdf import (  # noqa: F401  (bk is a fixture)
     seed_for,
     uniform_sphere,
 )
-from test_plastic import _mi_si, mitsuba_bsdf, mitsuba_eval_pdf, mitsuba_sample
+from test_plastic import Plastic, _mi_si, mitsuba_bsdf, mitsuba_eval_pdf, mitsuba_sample
 
 from causticl.opencl import constants
 from causticl.scene import ior, model
@@ -44,45 +45,23 @@ RES = constants.MAT_TABLE_RES
 
 
 @dataclass(frozen=True)
-class RoughPlastic:
-    """One rough plastic in the form both renderers take; None: the property left out."""
+class RoughPlastic(Plastic):
+    """One rough plastic in the form both renderers take: test_plastic's Plastic (its base and
+    coating, None: the property left out) under a microfacet interface."""
 
+    KIND: ClassVar[str] = "roughplastic"
     distribution: str = "beckmann"
     alpha: float = 0.1
     visible: bool = True
-    diffuse: tuple[float, float, float] = (0.5, 0.5, 0.5)
-    specular: tuple[float, float, float] | None = None
-    int_ior: float | str | None = None
-    ext_ior: float | str | None = None
-    nonlinear: bool = False
-    twosided: bool = False
-    checker: bool = False
 
     def __str__(self) -> str:
-        s = f"{self.distribution}-a{self.alpha:g}" + ("" if self.visible else "-all")
-        s += "-checker" if self.checker else "-d" + ",".join(f"{c:g}" for c in self.diffuse)
-        if self.specular is not None:
-            s += "-s" + ",".join(f"{c:g}" for c in self.specular)
-        if self.int_ior is not None or self.ext_ior is not None:
-            s += f"-ior{self.int_ior}/{self.ext_ior}"
-        return s + ("-nonlinear" if self.nonlinear else "") + ("-twosided" if self.twosided else "")
+        return f"{self.distribution}-a{self.alpha:g}" + ("" if self.visible else "-all") + "-" + super().__str__()
 
-    def model(self) -> model.Material:
-        m = model.Material(kind="roughplastic", nonlinear=self.nonlinear, twosided=self.twosided,
-                           distribution=self.distribution, alpha_u=self.alpha, alpha_v=self.alpha, sample_visible=self.visible)
-        m.int_ior = ior.dielectric_ior(ior.DEFAULT_PLASTIC_INT_IOR if self.int_ior is None else self.int_ior)
-        m.ext_ior = ior.dielectric_ior(ior.DEFAULT_EXT_IOR if self.ext_ior is None else self.ext_ior)
-        if self.checker:
-            m.reflectance = model.Texture(kind="checker", color0=np.full(3, 0.4), color1=np.full(3, 0.2))
-        else:
-            m.reflectance = model.Texture(kind="constant", value=np.array(self.diffuse, float))
-        if self.specular is not None:
-            m.specular_reflectance = np.array(self.specular, float)
-        return m
+    def interface(self) -> dict:
+        return dict(distribution=self.distribution, alpha_u=self.alpha, alpha_v=self.alpha, sample_visible=self.visible)
 
-    @property
-    def base(self) -> np.ndarray:
-        return np.full(3, 0.4) if self.checker else np.array(self.diffuse, float)
+    def mitsuba_interface(self) -> dict:
+        return {"distribution": self.distribution, "alpha": self.alpha, "sample_visible": self.visible}
 
     @property
     def eta(self) -> float:
@@ -97,21 +76,6 @@ class RoughPlastic:
         rec = materials.material_array(scene, materials.texture_arrays(scene), {}, index)
         rec["color"][0, :3] = self.base
         return rec, tables
-
-    def mitsuba_dict(self, **override) -> dict:
-        """Mitsuba's dictionary (test_plastic's oracle helpers load it); `override` replaces entries."""
-        rgb = lambda v: {"type": "rgb", "value": list(v)}  # noqa: E731
-        d: dict = {"type": "roughplastic", "distribution": self.distribution, "alpha": self.alpha,
-                   "sample_visible": self.visible, "nonlinear": self.nonlinear}
-        d["diffuse_reflectance"] = {"type": "checkerboard"} if self.checker else rgb(self.diffuse)
-        if self.specular is not None:
-            d["specular_reflectance"] = rgb(self.specular)
-        if self.int_ior is not None:
-            d["int_ior"] = self.int_ior
-        if self.ext_ior is not None:
-            d["ext_ior"] = self.ext_ior
-        d.update(override)
-        return {"type": "twosided", "bsdf": d} if self.twosided else d
 
 
 SPECS = [
