@@ -46,7 +46,8 @@ __kernel void manifold_solve(SCENE_ARGS, __global const float4* shading_points, 
     WalkConfig wc;
     wc.max_iterations = max_iterations;
     wc.threshold = threshold;
-    wc.uniqueness = 1e-5f;
+    // One walk alone: no solution set to tell its solution apart from (wc.known is 0).
+    wc.uniqueness = 0.0f;
     wc.halfvector = halfvector != 0;
     wc.twostage = twostage != 0;
     wc.clamp = false;
