@@ -8,7 +8,8 @@ leads to and the more often that root does not exist at the neighbour (a fold of
 lies between them). The default is the paper's setting: each scene's own film (1920x1080 for
 plane, sphere and slab, 720x540 for ring-normalmapped), of which the authors' render scripts
 take a 1080x1080 crop at (420, 0) on the 16:9 films (results/*/render_*_reuse_spatial.py in
-xuxiaofeng1024/specular-manifold-sampling-spatiotemporal-reuse), 4 spp. `--scale S` renders the
+xuxiaofeng1024/specular-manifold-sampling-spatiotemporal-reuse, for sphere and slab; plane's
+film is the same and gets the same crop), 4 spp. `--scale S` renders the
 whole image at S x the bench resolution instead: faster, and coarser, so every reuse figure is
 higher there.
 
