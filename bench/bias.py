@@ -25,12 +25,11 @@ import argparse
 from pathlib import Path
 
 import numpy as np
-from common import REPO, print_table, write_json
+from common import RESULTS, print_table, write_json
 
 from causticl.rendering.engine import render
 from causticl.scene import load_scene
 
-RESULTS = REPO / "bench" / "results"
 LUMA = np.array([0.2126, 0.7152, 0.0722])
 TRIM = 0.001  # the brightest share of pixels left out
 

@@ -10,6 +10,10 @@ import numpy as np
 
 REPO = Path(__file__).resolve().parent.parent
 REFERENCES = REPO / "references"
+# Where benches cache what they make (references, runs); git ignores it.
+RESULTS = REPO / "bench" / "results"
+# Bootstrap resamples behind the benches' 90 % intervals.
+BOOTSTRAP = 2000
 # The paper's aspect ratios at a quarter of its size, on a 2-core machine.
 BENCH_SIZE = {"ring": (360, 270), "ring-normalmapped": (360, 270), "plane": (480, 270), "sphere": (480, 270), "slab": (480, 270), "plane-rough": (480, 270)}
 # The paper's Table 1 (mean Newton iterations per walk): SMS first stage, second stage; ours.

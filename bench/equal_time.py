@@ -1,13 +1,13 @@
-"""Equal-time comparison at the bench resolutions (BENCH_SIZE in bench/common.py): pt, sms and reuse each get the same
-wall time on the same device, one after another in one run; RMSE and relMSE against the
-reference (bench/make_references.py), spp reached, and the ratio RMSE(reuse) / RMSE(sms).
-RMSE against the reference, also without the reference's own noise (its variance subtracted),
-trimmed (the worst 0.1% of pixels left out: near a caustic's fold or focus the geometry term is
-unbounded, and single samples there, in every SMS variant and in the reference, otherwise carry
-most of the squared error), and on the caustics layer alone (light that reached a diffuse vertex
-through specular casters: the part the methods estimate differently), against the reference's
-caustics layer. Then a reuse-size sweep (1, 2, 4, 8) as in the paper's Figure 9: admissible
-paths found and RMSE per size.
+"""Equal-time comparison at the bench resolutions (BENCH_SIZE in bench/common.py): pt, sms and
+reuse each get the same wall time on the same device, one after another in one run; RMSE and relMSE
+against the reference (bench/make_references.py), spp reached, and the ratio RMSE(reuse) /
+RMSE(sms). RMSE against the reference, also without the reference's own noise (its variance
+subtracted), trimmed (the worst 0.1% of pixels left out: near a caustic's fold or focus the
+geometry term is unbounded, and single samples there, in every SMS variant and in the reference,
+otherwise carry most of the squared error), and on the caustics layer alone (light that reached a
+diffuse vertex through specular casters: the part the methods estimate differently), against the
+reference's caustics layer. Then a reuse-size sweep (1, 2, 4, 8) as in the paper's Figure 9:
+admissible paths found and RMSE per size.
 
 With --seeds K every method renders K times (seeds 0..K-1, the methods interleaved so that a
 change in the machine's load falls on all of them). The errors are then pooled: the RMSE over the
@@ -32,7 +32,7 @@ from __future__ import annotations
 import argparse
 
 import numpy as np
-from common import BENCH_SIZE, REFERENCES, REPO, print_table, reference, reference_noise, rmse_without_reference_noise, write_json
+from common import BENCH_SIZE, BOOTSTRAP, REFERENCES, RESULTS, print_table, reference, reference_noise, rmse_without_reference_noise, write_json
 
 from causticl.commands.compare import trimmed_rmse
 from causticl.rendering.engine import render
@@ -40,8 +40,6 @@ from causticl.rendering.film import rmse
 from causticl.scene import load_scene
 
 
-RESULTS = REPO / "bench" / "results"
-BOOTSTRAP = 2000
 
 
 def made_reference(name: str, size: tuple[int, int], spp: int, clamp: bool) -> dict:

@@ -27,7 +27,7 @@ import time
 from pathlib import Path
 
 import numpy as np
-from common import REPO, print_table
+from common import BOOTSTRAP, REPO, print_table
 
 from causticl.commands.report import load_mitsuba, render_mitsuba
 from causticl.imageio import write_image
@@ -45,8 +45,6 @@ SUITE = {
 }
 # The suite's acceptance bound on the RMSE ratio at equal spp.
 PARITY_BOUND = 1.1
-# Bootstrap resamples of the runs for the ratio's interval (its 5th and 95th percentiles).
-BOOTSTRAP = 2000
 # Seeds far from the runs' own (1, 2, ...) so that no reference shares a sample stream with a run.
 REFERENCE_SEED = 1_000_003
 # Mitsuba's equal-time passes: short enough that the budget is met within a pass.
