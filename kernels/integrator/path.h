@@ -92,6 +92,57 @@ inline bool skip_area_emitters(const SceneData* sc, vec3 d, Hit* h, SurfaceHit* 
 }
 #endif
 
+#if defined(HAS_DIELECTRIC) || defined(HAS_THINDIELECTRIC)
+// Emission splitting at two-lobe delta surfaces (glass). Behind a smooth dielectric the light a
+// path meets next is reached by one of two lobes, picked with the Fresnel probability F or 1 - F
+// at weight 1: a light seen in a glass surface's reflection (a few percent) then arrives as rare
+// samples of its full radiance, the fireflies that dominated the error of the glass scenes. The
+// path instead counts the emission behind both lobes at every such vertex, each with its
+// probability as weight: the lobe not taken by one extra ray (below), the lobe taken at the next
+// vertex, scaled by its probability (emit_scale). Both lobes are counted once and exactly,
+// so the estimate is the same in expectation and loses the lobe choice's variance; it uses no
+// random numbers, so every other sample stays as it was.
+#if defined(HAS_AREA_LIGHT) || defined(HAS_ENV_LIGHT) || defined(HAS_ENVMAP)
+#define SPLIT_DELTA_LOBES
+#endif
+#endif
+
+#ifdef SPLIT_DELTA_LOBES
+// What the ray leaving the delta vertex sh along the lobe wo meets first, where it sees emission:
+// its radiance in *le and the light's index in *light (-1: the environment, which no SMS chain
+// ends at). False where it meets none, or where wo leaves by the wrong side of the actual surface
+// (a shading-normal artefact that carries no energy, as for the taken lobe).
+inline bool emission_along(const SceneData* sc, const SurfaceHit* sh, vec3 wi, vec3 wo, bool transmit, vec3* le, int* light) {
+    float side_in = v3_dot(wi, sh->ng), side_out = v3_dot(wo, sh->ng);
+    if (transmit ? (side_in * side_out >= 0.0f) : (side_in * side_out <= 0.0f)) return false;
+    vec3 o = spawn_ray_origin(sc->geom.num_tris, sh->prim, sh->p, sh->ng, wo, RAY_OFFSET_REL);
+    Hit h;
+    SurfaceHit hs;
+    if (trace_closest(&sc->geom, o, wo, INF_F, sh->prim, &h)) {
+#ifdef HAS_AREA_LIGHT
+        surface_interaction(&sc->surf, o, wo, &h, &hs);
+        int e = sc->surf.shapes[hs.shape].emitter;
+        if (e >= 0 && v3_dot(hs.ng, wo) < 0.0f) {
+            *le = v3_from4(sc->lights[e].radiance);
+            *light = e;
+            return true;
+        }
+#endif
+        return false;
+    }
+#if defined(HAS_ENV_LIGHT) || defined(HAS_ENVMAP)
+    int e = sc->consts->env_light;
+    if (e >= 0) {
+        float env_pdf;
+        *le = env_light_eval(sc, e, wo, &env_pdf);
+        *light = -1;
+        return true;
+    }
+#endif
+    return false;
+}
+#endif
+
 SIMD_SAFE_INLINE PathResult trace_path(const SceneData* sc, vec3 o, vec3 d, Rng* rng, PathCtx* ctx) {
     PathResult res;
     res.L = v3s(0.0f);
@@ -106,6 +157,9 @@ SIMD_SAFE_INLINE PathResult trace_path(const SceneData* sc, vec3 o, vec3 d, Rng*
     int caustic_state = CAUSTIC_NONE;
 #endif
     int max_depth = sc->consts->max_depth < 0 ? PATH_DEPTH_CAP : sc->consts->max_depth;
+    // The share of the emission at the next vertex that this path counts: the taken lobe's
+    // probability behind a split vertex (SPLIT_DELTA_LOBES), else all of it.
+    float emit_scale = 1.0f;
 #ifdef SMS
     int sms_depth = -1;     // depth of the receiver whose SMS request covers the chain that follows
     bool sms_chain = false; // every vertex after it so far may be a vertex of an SMS chain
@@ -128,7 +182,7 @@ SIMD_SAFE_INLINE PathResult trace_path(const SceneData* sc, vec3 o, vec3 d, Rng*
                 float env_pdf;
                 vec3 le = env_light_eval(sc, e, d, &env_pdf);
                 float w = prev_delta ? 1.0f : mis_power(prev_pdf, env_pdf);
-                vec3 c = beta * le * w;
+                vec3 c = beta * le * (w * emit_scale);
                 res.L += c;
 #ifdef CAUSTICS_LAYER
                 if (caustic_state == CAUSTIC_CHAIN) res.caustic += c;
@@ -152,7 +206,7 @@ SIMD_SAFE_INLINE PathResult trace_path(const SceneData* sc, vec3 o, vec3 d, Rng*
         // Only area lights are hit: every other kind has no shape.
         if (shp->emitter >= 0 && v3_dot(sh.ng, d) < 0.0f && !covered) {
             float w = prev_delta ? 1.0f : mis_power(prev_pdf, area_light_pdf(sc, shp->emitter, prev_p, sh.p, sh.ng));
-            vec3 c = beta * v3_from4(sc->lights[shp->emitter].radiance) * w;
+            vec3 c = beta * v3_from4(sc->lights[shp->emitter].radiance) * (w * emit_scale);
             res.L += c;
 #ifdef CAUSTICS_LAYER
             if (caustic_state == CAUSTIC_CHAIN) res.caustic += c;
@@ -225,6 +279,35 @@ SIMD_SAFE_INLINE PathResult trace_path(const SceneData* sc, vec3 o, vec3 d, Rng*
         BSDFSample bs = bsdf_sample(m, SCENE_BSDF_TABLES(sc), base, wi, u_lobe, rng_next2(rng));
 #ifdef HAS_BUMPMAP
         if (m->bump >= 0) bs.weight *= bump_weight(m, bump_n0, bs.wo);
+#endif
+        emit_scale = 1.0f;
+#ifdef SPLIT_DELTA_LOBES
+        // Before the taken lobe is judged: the other lobe's emission counts even where the taken
+        // one ends the path.
+        if (bsdf_is_delta(m) && bs.flags != 0 && bs.pdf < 1.0f) {
+            emit_scale = bs.pdf;
+            BSDFSample bo = bsdf_sample(m, SCENE_BSDF_TABLES(sc), base, wi, (bs.flags & BSDF_REFLECTION) ? 1.0f : 0.0f, (float2)(0.5f, 0.5f));
+#ifdef HAS_BUMPMAP
+            if (m->bump >= 0) bo.weight *= bump_weight(m, bump_n0, bo.wo);
+#endif
+            bool transmit_o = (bo.flags & BSDF_TRANSMISSION) != 0;
+            vec3 le;
+            int light;
+            if (bo.flags != 0 && emission_along(sc, &sh, -d, frame_to_world(f, bo.wo), transmit_o, &le, &light)) {
+                bool covered_o = false;
+#ifdef SMS
+                bool chain_o = sms_chain && !(is_caster && !sms_event(m, transmit_o));
+                covered_o = light >= 0 && sms_covers(sc, sms_depth, chain_o, depth - sms_depth, light);
+#endif
+                if (!covered_o) {
+                    vec3 c = beta * bo.weight * le * bo.pdf;
+                    res.L += c;
+#ifdef CAUSTICS_LAYER
+                    if (caustic_state == CAUSTIC_CHAIN) res.caustic += c;
+#endif
+                }
+            }
+        }
 #endif
         if (bs.flags == 0 || !(v3_max_comp(bs.weight) > 0.0f)) break;
         vec3 wo_world = frame_to_world(f, bs.wo);
