@@ -122,6 +122,31 @@ def test_float32_warning_names_fp64(tmp_path, capsys):
     assert lines == [f"causticl: warning: {msg}"]
 
 
+def test_a_flat_caster_turned_over_is_resolved_at_the_origin(tmp_path):
+    """A rectangle turned over by its transform (rotate 180 degrees about x) keeps an extent of
+    float64 round-off, 1e-15 of its size, across its plane: that is no size, and at the origin
+    float32 resolves the rectangle."""
+    from mitsuba_oracle import scene_header, write
+
+    text = scene_header(16, 12, fov=40, lookat='origin="0, 0, 3" target="0, 0, 0"') + """
+    <shape type="rectangle">
+        <transform name="to_world"><scale value="2"/></transform>
+        <bsdf type="diffuse"/>
+    </shape>
+    <shape type="rectangle">
+        <transform name="to_world"><rotate x="1" angle="180"/><translate z="1"/></transform>
+        <bsdf type="dielectric"/>
+    </shape>
+    <shape type="sphere">
+        <point name="center" x="0" y="0" z="2"/><float name="radius" value="0.1"/>
+        <emitter type="area"><rgb name="radiance" value="10"/></emitter>
+    </shape>
+</scene>
+"""
+    scene = load_scene(write(tmp_path, "turned.xml", text))
+    assert float32_walk_warning(scene) is None
+
+
 @pytest.mark.parametrize("method", ["pt", pytest.param("sms-unbiased", marks=pytest.mark.slow)])
 def test_far_origin_sphere_1e4(method):
     check_far("sphere", method, 1e4)

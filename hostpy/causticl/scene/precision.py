@@ -22,6 +22,10 @@ FLOAT32_ULP_REL = 2.0**-23
 # 1 / 1e-3 ulps is cut into about 125 distinguishable solutions across; finer than that the
 # translated scenes of tests/integrators/test_far_origin.py stay within noise of the untranslated.
 CASTER_RESOLUTION_MAX = 2e-4
+# A flat caster (a rectangle, a disk) turned by its transform keeps an extent of float64 round-off
+# across its plane (1e-15 of its size after a rotation by 180 degrees): extents below this share
+# of its largest are that, not a size.
+FLAT_EXTENT_REL = 1e-9
 
 
 def caster_resolution(scene: Scene) -> tuple[float, str] | None:
@@ -33,7 +37,8 @@ def caster_resolution(scene: Scene) -> tuple[float, str] | None:
             continue
         lo, hi = shape_bounds(s)
         ext = hi - lo
-        size = float(np.min(ext[ext > 0])) if np.any(ext > 0) else 0.0
+        real = ext > FLAT_EXTENT_REL * float(np.max(ext))
+        size = float(np.min(ext[real])) if np.any(real) else 0.0
         mag = float(np.max(np.abs(np.concatenate([lo, hi]))))
         ratio = np.inf if size <= 0.0 else mag * FLOAT32_ULP_REL / size
         if worst is None or ratio > worst[0]:
