@@ -93,15 +93,15 @@ inline bool skip_area_emitters(const SceneData* sc, vec3 d, Hit* h, SurfaceHit* 
 #endif
 
 #if defined(HAS_DIELECTRIC) || defined(HAS_THINDIELECTRIC)
-// Emission splitting at two-lobe delta surfaces (glass). Behind a smooth dielectric the light a
-// path meets next is reached by one of two lobes, picked with the Fresnel probability F or 1 - F
-// at weight 1: a light seen in a glass surface's reflection (a few percent) then arrives as rare
-// samples of its full radiance, the fireflies that dominated the error of the glass scenes. The
-// path instead counts the emission behind both lobes at every such vertex, each with its
-// probability as weight: the lobe not taken by one extra ray (below), the lobe taken at the next
-// vertex, scaled by its probability (emit_scale). Both lobes are counted once and exactly,
-// so the estimate is the same in expectation and loses the lobe choice's variance; it uses no
-// random numbers, so every other sample stays as it was.
+// Emission behind glass, counted over every lobe (docs/architecture.md, "Emission behind glass").
+// A glass vertex picks reflection or refraction with probability F or 1 - F at weight 1, so a
+// bright light behind the rarely picked lobe came as rare samples of its full radiance: the
+// highlight on sphere's ball, the light seen through slab, and the reflection caustics. Camera
+// paths through delta surfaces only sum every lobe up to CAMERA_TREE_DEPTH vertices
+// (camera_delta_emission); at any other glass vertex the lobe not taken gets one extra ray
+// (emission_along) and the taken one's light at the next vertex is scaled by its probability
+// (emit_scale). The expectation is unchanged, and no random number is drawn for it, so every other
+// sample stays as it was.
 #if defined(HAS_AREA_LIGHT) || defined(HAS_ENV_LIGHT) || defined(HAS_ENVMAP)
 #define SPLIT_DELTA_LOBES
 #endif
@@ -141,6 +141,105 @@ inline bool emission_along(const SceneData* sc, const SurfaceHit* sh, vec3 wi, v
 #endif
     return false;
 }
+
+// Camera paths whose vertices are all delta up to a light (the light seen through glass or in a
+// mirror) are not sampled but summed over every lobe, for lights at most this many vertices
+// behind the camera's first hit: each lobe choice on them is a factor F or 1 - F of rarity, and on
+// slab the light seen after two reflections inside the glass came as a weight-1 sample of 1e5
+// about once in five million. 4 takes in those (two reflections between entering and leaving)
+// and costs at most 2 + 4 + 8 + 16 rays a camera sample, only where the camera sees glass.
+#define CAMERA_TREE_DEPTH 4
+// A depth-first walk of the lobe tree holds at most one pending sibling a level.
+#define CAMERA_TREE_STACK (CAMERA_TREE_DEPTH + 1)
+
+// The lobes of the delta material m at sh, met along d, each with its probability folded into its
+// weight, in *wo and *w; how many (a glass surface 2, a mirror 1, 0 where a lobe leaves by the
+// wrong side of the actual surface).
+inline int delta_lobes(const SceneData* sc, const Material* m, const SurfaceHit* sh, vec3 d, vec3 wo[2], vec3 w[2]) {
+    Frame f = shading_frame(sc, m, sh);
+#ifdef HAS_BUMPMAP
+    vec3 n0 = v3(0.0f, 0.0f, 1.0f);
+    if (m->bump >= 0) f = bump_frame(&sc->tex, m, sh, -d, &n0);
+#endif
+    vec3 wi = frame_to_local(f, -d);
+    vec3 base = material_base_color(sc, m, sh->uv);
+    int n = 0;
+    // u_lobe 0 picks the first lobe (reflection where F > 0); 1 the second, if there is one.
+    for (int k = 0; k < 2; ++k) {
+        BSDFSample b = bsdf_sample(m, SCENE_BSDF_TABLES(sc), base, wi, (float)k, (float2)(0.5f, 0.5f));
+        if (b.flags == 0) break;
+        vec3 weight = b.weight * b.pdf;
+#ifdef HAS_BUMPMAP
+        if (m->bump >= 0) weight *= bump_weight(m, n0, b.wo);
+#endif
+        vec3 dir = frame_to_world(f, b.wo);
+        bool transmit = (b.flags & BSDF_TRANSMISSION) != 0;
+        float side_in = v3_dot(-d, sh->ng), side_out = v3_dot(dir, sh->ng);
+        if (!(transmit ? (side_in * side_out >= 0.0f) : (side_in * side_out <= 0.0f)) && v3_max_comp(weight) > 0.0f) {
+            wo[n] = dir;
+            w[n] = weight;
+            n += 1;
+        }
+        if (!(b.pdf < 1.0f)) break;  // a single lobe
+    }
+    return n;
+}
+
+// The emission that camera paths through delta vertices only meet at vertices 1 .. last, summed
+// over every lobe of every such vertex; sh is the camera ray's first hit, a delta surface of
+// material m, met along d. What the tree's vertices that are not delta scatter further is the
+// path's to sample, as for any vertex.
+inline vec3 camera_delta_emission(const SceneData* sc, const SurfaceHit* sh, const Material* m, vec3 d, int last) {
+    vec3 sum = v3s(0.0f);
+    vec3 st_o[CAMERA_TREE_STACK], st_d[CAMERA_TREE_STACK], st_w[CAMERA_TREE_STACK];
+    int st_prim[CAMERA_TREE_STACK], st_depth[CAMERA_TREE_STACK];
+    int top = 0;
+    vec3 wo[2], w[2];
+    int n = delta_lobes(sc, m, sh, d, wo, w);
+    for (int k = 0; k < n; ++k) {
+        st_o[top] = spawn_ray_origin(sc->geom.num_tris, sh->prim, sh->p, sh->ng, wo[k], RAY_OFFSET_REL);
+        st_d[top] = wo[k];
+        st_w[top] = w[k];
+        st_prim[top] = sh->prim;
+        st_depth[top] = 1;
+        top += 1;
+    }
+    while (top > 0) {
+        top -= 1;
+        vec3 o = st_o[top], dir = st_d[top], weight = st_w[top];
+        int j = st_depth[top];
+        Hit h;
+        SurfaceHit s;
+        if (!trace_closest(&sc->geom, o, dir, INF_F, st_prim[top], &h)) {
+#if defined(HAS_ENV_LIGHT) || defined(HAS_ENVMAP)
+            int e = sc->consts->env_light;
+            if (e >= 0) {
+                float env_pdf;
+                sum += weight * env_light_eval(sc, e, dir, &env_pdf);
+            }
+#endif
+            continue;
+        }
+        surface_interaction(&sc->surf, o, dir, &h, &s);
+        __global const ShapeInfo* shp = &sc->surf.shapes[s.shape];
+#ifdef HAS_AREA_LIGHT
+        if (shp->emitter >= 0 && v3_dot(s.ng, dir) < 0.0f) sum += weight * v3_from4(sc->lights[shp->emitter].radiance);
+#endif
+        if (j >= last) continue;
+        Material mat = sc->materials[shp->material];
+        if (!bsdf_is_delta(&mat)) continue;
+        n = delta_lobes(sc, &mat, &s, dir, wo, w);
+        for (int k = 0; k < n && top < CAMERA_TREE_STACK; ++k) {
+            st_o[top] = spawn_ray_origin(sc->geom.num_tris, s.prim, s.p, s.ng, wo[k], RAY_OFFSET_REL);
+            st_d[top] = wo[k];
+            st_w[top] = weight * w[k];
+            st_prim[top] = s.prim;
+            st_depth[top] = j + 1;
+            top += 1;
+        }
+    }
+    return sum;
+}
 #endif
 
 SIMD_SAFE_INLINE PathResult trace_path(const SceneData* sc, vec3 o, vec3 d, Rng* rng, PathCtx* ctx) {
@@ -160,6 +259,15 @@ SIMD_SAFE_INLINE PathResult trace_path(const SceneData* sc, vec3 o, vec3 d, Rng*
     // The share of the emission at the next vertex that this path counts: the taken lobe's
     // probability behind a split vertex (SPLIT_DELTA_LOBES), else all of it.
     float emit_scale = 1.0f;
+    // Every vertex so far is delta: a light met now, 1 .. tree_last vertices behind the camera
+    // ray's first hit, is camera_delta_emission's (tree_last 0: the scene has no glass).
+    bool camera_prefix = true;
+#ifdef SPLIT_DELTA_LOBES
+    int tree_last = max_depth - 1 < CAMERA_TREE_DEPTH ? max_depth - 1 : CAMERA_TREE_DEPTH;
+#else
+    int tree_last = 0;
+#endif
+#define IN_CAMERA_TREE(vertex) (camera_prefix && (vertex) >= 1 && (vertex) <= tree_last)
 #ifdef SMS
     int sms_depth = -1;     // depth of the receiver whose SMS request covers the chain that follows
     bool sms_chain = false; // every vertex after it so far may be a vertex of an SMS chain
@@ -178,7 +286,7 @@ SIMD_SAFE_INLINE PathResult trace_path(const SceneData* sc, vec3 o, vec3 d, Rng*
             // hide_emitters hides the environment from camera rays too; seen through a specular
             // surface it shows, as in Mitsuba 3 (whose test is that the path met a surface).
             int e = sc->consts->env_light;
-            if (e >= 0 && !(depth == 0 && sc->consts->hide_emitters)) {
+            if (e >= 0 && !(depth == 0 && sc->consts->hide_emitters) && !IN_CAMERA_TREE(depth)) {
                 float env_pdf;
                 vec3 le = env_light_eval(sc, e, d, &env_pdf);
                 float w = prev_delta ? 1.0f : mis_power(prev_pdf, env_pdf);
@@ -204,7 +312,7 @@ SIMD_SAFE_INLINE PathResult trace_path(const SceneData* sc, vec3 o, vec3 d, Rng*
 #endif
 #ifdef HAS_AREA_LIGHT
         // Only area lights are hit: every other kind has no shape.
-        if (shp->emitter >= 0 && v3_dot(sh.ng, d) < 0.0f && !covered) {
+        if (shp->emitter >= 0 && v3_dot(sh.ng, d) < 0.0f && !covered && !IN_CAMERA_TREE(depth)) {
             float w = prev_delta ? 1.0f : mis_power(prev_pdf, area_light_pdf(sc, shp->emitter, prev_p, sh.p, sh.ng));
             vec3 c = beta * v3_from4(sc->lights[shp->emitter].radiance) * (w * emit_scale);
             res.L += c;
@@ -233,6 +341,9 @@ SIMD_SAFE_INLINE PathResult trace_path(const SceneData* sc, vec3 o, vec3 d, Rng*
 #endif
         vec3 wi = frame_to_local(f, -d);
         vec3 base = material_base_color(sc, m, sh.uv);
+#ifdef SPLIT_DELTA_LOBES
+        if (depth == 0 && bsdf_is_delta(m) && tree_last >= 1) res.L += camera_delta_emission(sc, &sh, m, d, tree_last);
+#endif
         if (!bsdf_is_delta(m)) {
             LightSample ls = light_sample(sc, sh.p, rng_next(rng), rng_next2(rng));
             if (ls.pdf > 0.0f) {
@@ -284,7 +395,7 @@ SIMD_SAFE_INLINE PathResult trace_path(const SceneData* sc, vec3 o, vec3 d, Rng*
 #ifdef SPLIT_DELTA_LOBES
         // Before the taken lobe is judged: the other lobe's emission counts even where the taken
         // one ends the path.
-        if (bsdf_is_delta(m) && bs.flags != 0 && bs.pdf < 1.0f) {
+        if (bsdf_is_delta(m) && bs.flags != 0 && bs.pdf < 1.0f && !IN_CAMERA_TREE(depth + 1)) {
             emit_scale = bs.pdf;
             BSDFSample bo = bsdf_sample(m, SCENE_BSDF_TABLES(sc), base, wi, (bs.flags & BSDF_REFLECTION) ? 1.0f : 0.0f, (float2)(0.5f, 0.5f));
 #ifdef HAS_BUMPMAP
@@ -323,6 +434,7 @@ SIMD_SAFE_INLINE PathResult trace_path(const SceneData* sc, vec3 o, vec3 d, Rng*
         // path tracer keeps what it finds.
         if (sms_depth == depth && (bs.flags & BSDF_DELTA)) sms_chain = false;
 #endif
+        camera_prefix = camera_prefix && bsdf_is_delta(m);
         beta *= bs.weight;
         eta *= bs.eta;
         prev_delta = (bs.flags & BSDF_DELTA) != 0;
@@ -338,4 +450,5 @@ SIMD_SAFE_INLINE PathResult trace_path(const SceneData* sc, vec3 o, vec3 d, Rng*
         skip = sh.prim;
     }
     return res;
+#undef IN_CAMERA_TREE
 }

@@ -1,11 +1,17 @@
-"""Emission splitting at smooth dielectrics (kernels/integrator/path.h, SPLIT_DELTA_LOBES): a
-camera looks down at a glass sheet between two large emitters, one above it (seen in the sheet's
-reflection) and one below (seen through it). Every camera ray then reaches F L_top by reflection
-and (1 - F) L_bottom / eta^2 by refraction, so a pixel's value is fixed by its rays' angles, and
-the path tracer, which counts the emission behind both lobes at each sample, must give it at a
-few samples per pixel with no noise. Picking one lobe a sample (with probability F) would give
-either L_top or L_bottom / eta^2, a few percent off at 4 spp. The expected values are the
-unpolarised Fresnel term in float64 numpy, averaged over each pixel's footprint."""
+"""Emission behind glass counted over both lobes (kernels/integrator/path.h, SPLIT_DELTA_LOBES),
+against float64 numpy:
+
+- a camera looks down at a glass sheet, or a glass slab, between two large emitters, one above
+  (seen by reflection) and one below (seen through the glass). A camera path through glass alone
+  reaches the lights by a fixed set of lobe sequences, which the path tracer sums
+  (camera_delta_emission), so each pixel's value is fixed by its rays' angles and must come out
+  at 4 spp with no noise. Picking one lobe a vertex (with probability F) would be a few percent
+  off at 4 spp;
+- a diffuse floor lit through a thin glass pane by a large emitter above it: past a diffuse
+  vertex, the lobe not taken at the pane gets one ray (emission_along), and the floor's mean
+  radiance must be the Fresnel-weighted integral.
+
+The Fresnel terms are the unpolarised ones, averaged over each pixel's footprint."""
 
 from __future__ import annotations
 
@@ -19,11 +25,9 @@ FOV = 20.0  # degrees, horizontal: cos theta from 1 down to about 0.97 at the co
 ETA = 1.5
 L_TOP, L_BOTTOM = 1.0, 2.0
 
-SCENE = scene_header(W, H, fov=FOV, lookat='origin="0, 0, 2" target="0, 0, 0"', max_depth=4) + f"""
-    <shape type="rectangle">
-        <transform name="to_world"><scale value="50"/></transform>
-        <bsdf type="dielectric"><float name="int_ior" value="{ETA}"/><float name="ext_ior" value="1"/></bsdf>
-    </shape>
+GLASS = f'<bsdf type="dielectric"><float name="int_ior" value="{ETA}"/><float name="ext_ior" value="1"/></bsdf>'
+# One emitter above the glass facing down, one below it facing up, both wider than any ray's reach.
+EMITTERS = f"""
     <shape type="rectangle">
         <transform name="to_world"><scale value="500"/><rotate x="1" angle="180"/><translate z="3"/></transform>
         <bsdf type="diffuse"><rgb name="reflectance" value="0"/></bsdf>
@@ -36,6 +40,24 @@ SCENE = scene_header(W, H, fov=FOV, lookat='origin="0, 0, 2" target="0, 0, 0"', 
     </shape>
 </scene>
 """
+CAMERA = 'origin="0, 0, 2" target="0, 0, 0"'
+SHEET = scene_header(W, H, fov=FOV, lookat=CAMERA, max_depth=4) + f"""
+    <shape type="rectangle">
+        <transform name="to_world"><scale value="50"/></transform>
+        {GLASS}
+    </shape>
+""" + EMITTERS
+# The slab's faces: the top one facing up, the bottom one down, so that the glass lies between.
+SLAB = scene_header(W, H, fov=FOV, lookat=CAMERA, max_depth=5) + f"""
+    <shape type="rectangle">
+        <transform name="to_world"><scale value="50"/></transform>
+        {GLASS}
+    </shape>
+    <shape type="rectangle">
+        <transform name="to_world"><scale value="50"/><rotate x="1" angle="180"/><translate z="-0.5"/></transform>
+        {GLASS}
+    </shape>
+""" + EMITTERS
 
 
 def fresnel_unpolarised(cos_i: np.ndarray, eta: float) -> np.ndarray:
@@ -46,8 +68,11 @@ def fresnel_unpolarised(cos_i: np.ndarray, eta: float) -> np.ndarray:
     return 0.5 * (rs**2 + rp**2)
 
 
-def expected_image(sub: int = 64) -> np.ndarray:
-    """Each pixel's mean over a sub x sub grid of its footprint (a box filter)."""
+def expected_image(slab: bool = False, sub: int = 64) -> np.ndarray:
+    """Each pixel's mean over a sub x sub grid of its footprint (a box filter). The slab's faces
+    are parallel, so each sees the same F; at max_depth 5 a path meets the lights after 1 to 4
+    vertices: F L_top, (1 - F)^2 L_bottom, F (1 - F)^2 L_top and F^2 (1 - F)^2 L_bottom (entering
+    divides the radiance by eta^2, leaving multiplies it back)."""
     t = np.tan(np.radians(FOV) / 2.0)
     u = (np.arange(W * sub) + 0.5) / (W * sub)
     v = (np.arange(H * sub) + 0.5) / (H * sub)
@@ -55,17 +80,61 @@ def expected_image(sub: int = 64) -> np.ndarray:
     y = (2.0 * v[:, None] - 1.0) * t * H / W
     cos_i = 1.0 / np.sqrt(1.0 + x**2 + y**2)
     F = fresnel_unpolarised(cos_i, ETA)
-    value = F * L_TOP + (1.0 - F) * L_BOTTOM / ETA**2
+    if slab:
+        T = 1.0 - F
+        value = F * L_TOP + T**2 * L_BOTTOM + F * T**2 * L_TOP + F**2 * T**2 * L_BOTTOM
+    else:
+        value = F * L_TOP + (1.0 - F) * L_BOTTOM / ETA**2
     return value.reshape(H, sub, W, sub).mean(axis=(1, 3))
 
 
 @pytest.mark.parametrize("method", ["pt", "sms"])
-def test_both_lobes_of_a_glass_sheet_are_counted_at_every_sample(tmp_path, cl_device, method):
+@pytest.mark.parametrize("slab", [False, True], ids=["sheet", "slab"])
+def test_camera_paths_through_glass_are_summed_over_every_lobe(tmp_path, cl_device, method, slab):
     from causticl.rendering.engine import render
     from causticl.scene import load_scene
 
-    scene = load_scene(write(tmp_path, "glass-sheet.xml", SCENE))
+    scene = load_scene(write(tmp_path, "glass.xml", SLAB if slab else SHEET))
     image = render(scene, method=method, spp=4, seed=3, device=cl_device, progress=False).image[..., :3].astype(np.float64)
-    expected = expected_image()
+    expected = expected_image(slab)
     # Lobe picking would leave about 2 % of noise at 4 spp; float32 paths agree to 1e-5.
     np.testing.assert_allclose(image, np.broadcast_to(expected[..., None], image.shape), rtol=2e-4)
+
+
+PANE_ALBEDO = 0.5
+PANE = scene_header(W, H, fov=FOV, lookat='origin="0, 0, 0.5" target="0, 0, 0"', max_depth=3) + f"""
+    <shape type="rectangle">
+        <transform name="to_world"><scale value="500"/></transform>
+        <bsdf type="diffuse"><rgb name="reflectance" value="{PANE_ALBEDO}"/></bsdf>
+    </shape>
+    <shape type="rectangle">
+        <transform name="to_world"><scale value="500"/><translate z="1"/></transform>
+        <bsdf type="thindielectric"><float name="int_ior" value="{ETA}"/><float name="ext_ior" value="1"/></bsdf>
+    </shape>
+    <shape type="rectangle">
+        <transform name="to_world"><scale value="5000"/><rotate x="1" angle="180"/><translate z="2"/></transform>
+        <bsdf type="diffuse"><rgb name="reflectance" value="0"/></bsdf>
+        <emitter type="area"><rgb name="radiance" value="{L_TOP}"/></emitter>
+    </shape>
+</scene>
+"""
+
+
+def test_the_lobe_not_taken_after_a_diffuse_vertex_gets_its_share(tmp_path, cl_device):
+    """The floor's radiance is albedo L times the cosine-weighted mean of the pane's
+    transmittance (1 - R) / (1 + R) (R + T^2 R (1 + R^2 + ...) reflected). Next-event estimation
+    sees the light blocked by the pane, so all of it comes from BSDF samples through the pane."""
+    from causticl.rendering.engine import render
+    from causticl.scene import load_scene
+
+    theta = (np.arange(200000) + 0.5) / 200000 * (np.pi / 2)
+    R = fresnel_unpolarised(np.cos(theta), ETA)
+    transmittance = (1.0 - R) / (1.0 + R)
+    expected = PANE_ALBEDO * L_TOP * np.sum(transmittance * 2.0 * np.cos(theta) * np.sin(theta)) * (np.pi / 2) / theta.size
+    scene = load_scene(write(tmp_path, "pane.xml", PANE))
+    spp = 256
+    image = render(scene, method="pt", spp=spp, seed=5, device=cl_device, progress=False).image[..., 0].astype(np.float64)
+    # Each sample is albedo L (1 - R) / (1 + R) at its direction: its spread is under 0.3 of the
+    # mean, so the image mean's standard error is under 0.3 / sqrt(pixels x spp).
+    se = 0.3 * expected / np.sqrt(image.size * spp)
+    assert abs(image.mean() - expected) < 5.0 * se, (image.mean(), expected, se)
