@@ -1,15 +1,15 @@
-"""Emission behind glass counted over both lobes (kernels/integrator/path.h, SPLIT_DELTA_LOBES),
+"""Emission behind glass counted over every lobe (kernels/integrator/path.h, SPLIT_DELTA_LOBES),
 against float64 numpy:
 
 - a camera looks down at a glass sheet, or a glass slab, between two large emitters, one above
-  (seen by reflection) and one below (seen through the glass). A camera path through glass alone
-  reaches the lights by a fixed set of lobe sequences, which the path tracer sums
-  (camera_delta_emission), so each pixel's value is fixed by its rays' angles and must come out
-  at 4 spp with no noise. Picking one lobe a vertex (with probability F) would be a few percent
-  off at 4 spp;
-- a diffuse floor lit through a thin glass pane by a large emitter above it: past a diffuse
-  vertex, the lobe not taken at the pane gets one ray (emission_along), and the floor's mean
-  radiance must be the Fresnel-weighted integral.
+  (seen by reflection) and one below (seen through the glass), or at the sheet under a constant
+  environment. A camera path through glass alone reaches the lights by a fixed set of lobe
+  sequences, which the path tracer sums (camera_delta_emission). So each pixel's value is fixed by
+  its rays' angles, and must come out at 4 spp with no noise. Picking one lobe a vertex (with
+  probability F) would be a few percent off at 4 spp;
+- a diffuse floor lit through a thin glass pane by a large emitter above it, or by a constant
+  environment: past a diffuse vertex, the lobe not taken at the pane gets one ray
+  (emission_along), and the floor's mean radiance must be the Fresnel-weighted integral.
 
 The Fresnel terms are the unpolarised ones, averaged over each pixel's footprint."""
 
@@ -41,12 +41,13 @@ EMITTERS = f"""
 </scene>
 """
 CAMERA = 'origin="0, 0, 2" target="0, 0, 0"'
-SHEET = scene_header(W, H, fov=FOV, lookat=CAMERA, max_depth=4) + f"""
+SHEET_GLASS = scene_header(W, H, fov=FOV, lookat=CAMERA, max_depth=4) + f"""
     <shape type="rectangle">
         <transform name="to_world"><scale value="50"/></transform>
         {GLASS}
     </shape>
-""" + EMITTERS
+"""
+SHEET = SHEET_GLASS + EMITTERS
 # The slab's faces: the top one facing up, the bottom one down, so that the glass lies between.
 SLAB = scene_header(W, H, fov=FOV, lookat=CAMERA, max_depth=5) + f"""
     <shape type="rectangle">
@@ -58,6 +59,13 @@ SLAB = scene_header(W, H, fov=FOV, lookat=CAMERA, max_depth=5) + f"""
         {GLASS}
     </shape>
 """ + EMITTERS
+# A constant environment of L_TOP instead of the emitters. Through a one-sided sheet it is seen
+# from inside the glass: L_TOP / eta^2.
+ENVIRONMENT = f"""
+    <emitter type="constant"><rgb name="radiance" value="{L_TOP}"/></emitter>
+</scene>
+"""
+SHEET_ENV = SHEET_GLASS + ENVIRONMENT
 
 
 def fresnel_unpolarised(cos_i: np.ndarray, eta: float) -> np.ndarray:
@@ -68,7 +76,7 @@ def fresnel_unpolarised(cos_i: np.ndarray, eta: float) -> np.ndarray:
     return 0.5 * (rs**2 + rp**2)
 
 
-def expected_image(slab: bool = False, sub: int = 64) -> np.ndarray:
+def expected_image(slab: bool = False, env: bool = False, sub: int = 64) -> np.ndarray:
     """Each pixel's mean over a sub x sub grid of its footprint (a box filter). The slab's faces
     are parallel, so each sees the same F; at max_depth 5 a path meets the lights after 1 to 4
     vertices: F L_top, (1 - F)^2 L_bottom, F (1 - F)^2 L_top and F^2 (1 - F)^2 L_bottom (entering
@@ -84,25 +92,26 @@ def expected_image(slab: bool = False, sub: int = 64) -> np.ndarray:
         T = 1.0 - F
         value = F * L_TOP + T**2 * L_BOTTOM + F * T**2 * L_TOP + F**2 * T**2 * L_BOTTOM
     else:
-        value = F * L_TOP + (1.0 - F) * L_BOTTOM / ETA**2
+        value = F * L_TOP + (1.0 - F) * (L_TOP if env else L_BOTTOM) / ETA**2
     return value.reshape(H, sub, W, sub).mean(axis=(1, 3))
 
 
 @pytest.mark.parametrize("method", ["pt", "sms"])
-@pytest.mark.parametrize("slab", [False, True], ids=["sheet", "slab"])
-def test_camera_paths_through_glass_are_summed_over_every_lobe(tmp_path, cl_device, method, slab):
+@pytest.mark.parametrize("case", ["sheet", "slab", "sheet-environment"])
+def test_camera_paths_through_glass_are_summed_over_every_lobe(tmp_path, cl_device, method, case):
     from causticl.rendering.engine import render
     from causticl.scene import load_scene
 
-    scene = load_scene(write(tmp_path, "glass.xml", SLAB if slab else SHEET))
+    text = {"sheet": SHEET, "slab": SLAB, "sheet-environment": SHEET_ENV}[case]
+    scene = load_scene(write(tmp_path, "glass.xml", text))
     image = render(scene, method=method, spp=4, seed=3, device=cl_device, progress=False).image[..., :3].astype(np.float64)
-    expected = expected_image(slab)
+    expected = expected_image(slab=case == "slab", env=case == "sheet-environment")
     # Lobe picking would leave about 2 % of noise at 4 spp; float32 paths agree to 1e-5.
     np.testing.assert_allclose(image, np.broadcast_to(expected[..., None], image.shape), rtol=2e-4)
 
 
 PANE_ALBEDO = 0.5
-PANE = scene_header(W, H, fov=FOV, lookat='origin="0, 0, 0.5" target="0, 0, 0"', max_depth=3) + f"""
+PANE_FLOOR = scene_header(W, H, fov=FOV, lookat='origin="0, 0, 0.5" target="0, 0, 0"', max_depth=3) + f"""
     <shape type="rectangle">
         <transform name="to_world"><scale value="500"/></transform>
         <bsdf type="diffuse"><rgb name="reflectance" value="{PANE_ALBEDO}"/></bsdf>
@@ -111,6 +120,8 @@ PANE = scene_header(W, H, fov=FOV, lookat='origin="0, 0, 0.5" target="0, 0, 0"',
         <transform name="to_world"><scale value="500"/><translate z="1"/></transform>
         <bsdf type="thindielectric"><float name="int_ior" value="{ETA}"/><float name="ext_ior" value="1"/></bsdf>
     </shape>
+"""
+PANE = PANE_FLOOR + f"""
     <shape type="rectangle">
         <transform name="to_world"><scale value="5000"/><rotate x="1" angle="180"/><translate z="2"/></transform>
         <bsdf type="diffuse"><rgb name="reflectance" value="0"/></bsdf>
@@ -118,9 +129,11 @@ PANE = scene_header(W, H, fov=FOV, lookat='origin="0, 0, 0.5" target="0, 0, 0"',
     </shape>
 </scene>
 """
+PANE_ENV = PANE_FLOOR + ENVIRONMENT
 
 
-def test_the_lobe_not_taken_after_a_diffuse_vertex_gets_its_share(tmp_path, cl_device):
+@pytest.mark.parametrize("light", ["area", "environment"])
+def test_the_lobe_not_taken_after_a_diffuse_vertex_gets_its_share(tmp_path, cl_device, light):
     """The floor's radiance is albedo L times the cosine-weighted mean of the pane's
     transmittance (1 - R) / (1 + R) (R + T^2 R (1 + R^2 + ...) reflected). Next-event estimation
     sees the light blocked by the pane, so all of it comes from BSDF samples through the pane."""
@@ -131,7 +144,7 @@ def test_the_lobe_not_taken_after_a_diffuse_vertex_gets_its_share(tmp_path, cl_d
     R = fresnel_unpolarised(np.cos(theta), ETA)
     transmittance = (1.0 - R) / (1.0 + R)
     expected = PANE_ALBEDO * L_TOP * np.sum(transmittance * 2.0 * np.cos(theta) * np.sin(theta)) * (np.pi / 2) / theta.size
-    scene = load_scene(write(tmp_path, "pane.xml", PANE))
+    scene = load_scene(write(tmp_path, "pane.xml", PANE if light == "area" else PANE_ENV))
     spp = 256
     image = render(scene, method="pt", spp=spp, seed=5, device=cl_device, progress=False).image[..., 0].astype(np.float64)
     # Each sample is albedo L (1 - R) / (1 + R) at its direction: its spread is under 0.3 of the
