@@ -40,8 +40,6 @@ from causticl.rendering.film import rmse
 from causticl.scene import load_scene
 
 
-
-
 def made_reference(name: str, size: tuple[int, int], spp: int, clamp: bool) -> dict:
     """An sms-unbiased reference (clamp on or off) from two independent halves, cached under
     bench/results/: image, caustics layer and its noise RMSE (the halves' difference / 2)."""

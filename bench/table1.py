@@ -53,6 +53,7 @@ def paper_scene(name: str):
 
 
 def share(m: dict, key: str) -> float:
+    """The share of the walks that `key` counts."""
     return m[key] / max(m["walks"], 1)
 
 
@@ -89,8 +90,8 @@ def main() -> None:
             "paper sms1": paper[0],
             "paper sms2": paper[1],
             "paper reuse": paper[2],
-            "sms success": p1["successes"] / max(p1["walks"], 1),
-            "reuse success": ru["successes"] / max(ru["walks"], 1),
+            "sms success": share(p1, "successes"),
+            "reuse success": share(ru, "successes"),
             "reuse trials/request": r["reuse"]["trials_mean"],
             "time (s)": seconds,
         }

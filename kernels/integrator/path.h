@@ -98,45 +98,47 @@ inline bool skip_area_emitters(const SceneData* sc, vec3 d, Hit* h, SurfaceHit* 
 // bright light behind the rarely picked lobe came as rare samples of its full radiance: the
 // highlight on sphere's ball, the light seen through slab, and the reflection caustics. Camera
 // paths through delta surfaces only sum every lobe up to CAMERA_TREE_DEPTH vertices
-// (camera_delta_emission); at any other glass vertex the lobe not taken gets one extra ray
-// (emission_along) and the taken one's light at the next vertex is scaled by its probability
-// (emit_scale). The expectation is unchanged, and no random number is drawn for it, so every other
+// (camera_delta_emission); at any other glass vertex the lobe not taken (delta_lobe) gets one
+// extra ray (trace_emission), and the taken one's light at the next vertex is scaled by its
+// probability (emit_scale). The expectation is unchanged, and no random number is drawn for it, so every other
 // sample stays as it was.
 #if defined(HAS_AREA_LIGHT) || defined(HAS_ENV_LIGHT) || defined(HAS_ENVMAP)
 #define SPLIT_DELTA_LOBES
 #endif
 #endif
 
+// Shading normals (interpolated or mapped) can send a sample to the wrong side of the actual
+// surface; such samples carry no energy in a consistent model.
+inline bool leaves_wrong_side(vec3 ng, vec3 wi, vec3 wo, bool transmit) {
+    float side_in = v3_dot(wi, ng), side_out = v3_dot(wo, ng);
+    return transmit ? (side_in * side_out >= 0.0f) : (side_in * side_out <= 0.0f);
+}
+
 #ifdef SPLIT_DELTA_LOBES
-// What the ray leaving the delta vertex sh along the lobe wo meets first, where it sees emission:
-// its radiance in *le and the light's index in *light (-1: the environment, which no SMS chain
-// ends at). False where it meets none, or where wo leaves by the wrong side of the actual surface
-// (a shading-normal artefact that carries no energy, as for the taken lobe).
-inline bool emission_along(const SceneData* sc, const SurfaceHit* sh, vec3 wi, vec3 wo, bool transmit, vec3* le, int* light) {
-    float side_in = v3_dot(wi, sh->ng), side_out = v3_dot(wo, sh->ng);
-    if (transmit ? (side_in * side_out >= 0.0f) : (side_in * side_out <= 0.0f)) return false;
-    vec3 o = spawn_ray_origin(sc->geom.num_tris, sh->prim, sh->p, sh->ng, wo, RAY_OFFSET_REL);
+// What a ray from o along d (leaving primitive skip) meets first: whether it hits a surface (then
+// *s), and the emission seen along it in *le, from an area light hit from the front or from the
+// environment it escapes to, with the light's index in *light (-1: none, or the environment, at
+// which no SMS chain ends).
+inline bool trace_emission(const SceneData* sc, vec3 o, vec3 d, int skip, SurfaceHit* s, vec3* le, int* light) {
+    *le = v3s(0.0f);
+    *light = -1;
     Hit h;
-    SurfaceHit hs;
-    if (trace_closest(&sc->geom, o, wo, INF_F, sh->prim, &h)) {
+    if (trace_closest(&sc->geom, o, d, INF_F, skip, &h)) {
+        surface_interaction(&sc->surf, o, d, &h, s);
 #ifdef HAS_AREA_LIGHT
-        surface_interaction(&sc->surf, o, wo, &h, &hs);
-        int e = sc->surf.shapes[hs.shape].emitter;
-        if (e >= 0 && v3_dot(hs.ng, wo) < 0.0f) {
+        int e = sc->surf.shapes[s->shape].emitter;
+        if (e >= 0 && v3_dot(s->ng, d) < 0.0f) {
             *le = v3_from4(sc->lights[e].radiance);
             *light = e;
-            return true;
         }
 #endif
-        return false;
+        return true;
     }
 #if defined(HAS_ENV_LIGHT) || defined(HAS_ENVMAP)
     int e = sc->consts->env_light;
     if (e >= 0) {
         float env_pdf;
-        *le = env_light_eval(sc, e, wo, &env_pdf);
-        *light = -1;
-        return true;
+        *le = env_light_eval(sc, e, d, &env_pdf);
     }
 #endif
     return false;
@@ -152,36 +154,41 @@ inline bool emission_along(const SceneData* sc, const SurfaceHit* sh, vec3 wi, v
 // A depth-first walk of the lobe tree holds at most one pending sibling a level.
 #define CAMERA_TREE_STACK (CAMERA_TREE_DEPTH + 1)
 
-// The lobes of the delta material m at sh, met along d, each with its probability folded into its
-// weight, in *wo and *w; how many (a glass surface 2, a mirror 1, 0 where a lobe leaves by the
-// wrong side of the actual surface).
+// One lobe of the delta material m at sh, met along d, in its shading frame f (wi = -d there;
+// bump_n0 the unperturbed normal where m is bump-mapped): u_lobe 0 picks the first lobe
+// (reflection where F > 0), 1 the second. Its probability in *pdf (1: the material's only lobe),
+// its world direction in *wo, its weight with that probability folded in, in *w, whether it
+// refracts in *transmit. False where it leaves by the wrong side of the actual surface or carries
+// nothing.
+inline bool delta_lobe(const SceneData* sc, const Material* m, const SurfaceHit* sh, vec3 d, Frame f, vec3 wi, vec3 base, vec3 bump_n0, float u_lobe, float* pdf, vec3* wo, vec3* w, bool* transmit) {
+    BSDFSample b = bsdf_sample(m, SCENE_BSDF_TABLES(sc), base, wi, u_lobe, (float2)(0.5f, 0.5f));
+    *pdf = b.flags != 0 ? b.pdf : 1.0f;
+    if (b.flags == 0) return false;
+    *w = b.weight * b.pdf;
+#ifdef HAS_BUMPMAP
+    if (m->bump >= 0) *w *= bump_weight(m, bump_n0, b.wo);
+#endif
+    *wo = frame_to_world(f, b.wo);
+    *transmit = (b.flags & BSDF_TRANSMISSION) != 0;
+    return !leaves_wrong_side(sh->ng, -d, *wo, *transmit) && v3_max_comp(*w) > 0.0f;
+}
+
+// Every lobe of the delta material m at sh, met along d, into wo and w (weights with their
+// probabilities folded in); how many (a glass surface 2, a mirror 1, fewer where a lobe carries
+// nothing).
 inline int delta_lobes(const SceneData* sc, const Material* m, const SurfaceHit* sh, vec3 d, vec3 wo[2], vec3 w[2]) {
     Frame f = shading_frame(sc, m, sh);
-#ifdef HAS_BUMPMAP
     vec3 n0 = v3(0.0f, 0.0f, 1.0f);
+#ifdef HAS_BUMPMAP
     if (m->bump >= 0) f = bump_frame(&sc->tex, m, sh, -d, &n0);
 #endif
     vec3 wi = frame_to_local(f, -d);
     vec3 base = material_base_color(sc, m, sh->uv);
     int n = 0;
-    // u_lobe 0 picks the first lobe (reflection where F > 0); 1 the second, if there is one.
-    for (int k = 0; k < 2; ++k) {
-        BSDFSample b = bsdf_sample(m, SCENE_BSDF_TABLES(sc), base, wi, (float)k, (float2)(0.5f, 0.5f));
-        if (b.flags == 0) break;
-        vec3 weight = b.weight * b.pdf;
-#ifdef HAS_BUMPMAP
-        if (m->bump >= 0) weight *= bump_weight(m, n0, b.wo);
-#endif
-        vec3 dir = frame_to_world(f, b.wo);
-        bool transmit = (b.flags & BSDF_TRANSMISSION) != 0;
-        float side_in = v3_dot(-d, sh->ng), side_out = v3_dot(dir, sh->ng);
-        if (!(transmit ? (side_in * side_out >= 0.0f) : (side_in * side_out <= 0.0f)) && v3_max_comp(weight) > 0.0f) {
-            wo[n] = dir;
-            w[n] = weight;
-            n += 1;
-        }
-        if (!(b.pdf < 1.0f)) break;  // a single lobe
-    }
+    float p, p2;
+    bool transmit;
+    if (delta_lobe(sc, m, sh, d, f, wi, base, n0, 0.0f, &p, &wo[n], &w[n], &transmit)) n += 1;
+    if (p < 1.0f && delta_lobe(sc, m, sh, d, f, wi, base, n0, 1.0f, &p2, &wo[n], &w[n], &transmit)) n += 1;
     return n;
 }
 
@@ -206,27 +213,15 @@ inline vec3 camera_delta_emission(const SceneData* sc, const SurfaceHit* sh, con
     }
     while (top > 0) {
         top -= 1;
-        vec3 o = st_o[top], dir = st_d[top], weight = st_w[top];
+        vec3 dir = st_d[top], weight = st_w[top];
         int j = st_depth[top];
-        Hit h;
         SurfaceHit s;
-        if (!trace_closest(&sc->geom, o, dir, INF_F, st_prim[top], &h)) {
-#if defined(HAS_ENV_LIGHT) || defined(HAS_ENVMAP)
-            int e = sc->consts->env_light;
-            if (e >= 0) {
-                float env_pdf;
-                sum += weight * env_light_eval(sc, e, dir, &env_pdf);
-            }
-#endif
-            continue;
-        }
-        surface_interaction(&sc->surf, o, dir, &h, &s);
-        __global const ShapeInfo* shp = &sc->surf.shapes[s.shape];
-#ifdef HAS_AREA_LIGHT
-        if (shp->emitter >= 0 && v3_dot(s.ng, dir) < 0.0f) sum += weight * v3_from4(sc->lights[shp->emitter].radiance);
-#endif
-        if (j >= last) continue;
-        Material mat = sc->materials[shp->material];
+        vec3 le;
+        int light;
+        bool hit = trace_emission(sc, st_o[top], dir, st_prim[top], &s, &le, &light);
+        sum += weight * le;
+        if (!hit || j >= last) continue;
+        Material mat = sc->materials[sc->surf.shapes[s.shape].material];
         if (!bsdf_is_delta(&mat)) continue;
         n = delta_lobes(sc, &mat, &s, dir, wo, w);
         for (int k = 0; k < n && top < CAMERA_TREE_STACK; ++k) {
@@ -335,8 +330,8 @@ SIMD_SAFE_INLINE PathResult trace_path(const SceneData* sc, vec3 o, vec3 d, Rng*
         }
 #endif
         Frame f = shading_frame(sc, m, &sh);
+        vec3 bump_n0 = v3(0.0f, 0.0f, 1.0f);  // the unperturbed normal, where m is bump-mapped
 #ifdef HAS_BUMPMAP
-        vec3 bump_n0 = v3(0.0f, 0.0f, 1.0f);
         if (m->bump >= 0) f = bump_frame(&sc->tex, m, &sh, -d, &bump_n0);
 #endif
         vec3 wi = frame_to_local(f, -d);
@@ -397,21 +392,21 @@ SIMD_SAFE_INLINE PathResult trace_path(const SceneData* sc, vec3 o, vec3 d, Rng*
         // one ends the path.
         if (bsdf_is_delta(m) && bs.flags != 0 && bs.pdf < 1.0f && !IN_CAMERA_TREE(depth + 1)) {
             emit_scale = bs.pdf;
-            BSDFSample bo = bsdf_sample(m, SCENE_BSDF_TABLES(sc), base, wi, (bs.flags & BSDF_REFLECTION) ? 1.0f : 0.0f, (float2)(0.5f, 0.5f));
-#ifdef HAS_BUMPMAP
-            if (m->bump >= 0) bo.weight *= bump_weight(m, bump_n0, bo.wo);
-#endif
-            bool transmit_o = (bo.flags & BSDF_TRANSMISSION) != 0;
-            vec3 le;
+            vec3 wo_o, w_o, le;
+            float p_o;
+            bool transmit_o;
             int light;
-            if (bo.flags != 0 && emission_along(sc, &sh, -d, frame_to_world(f, bo.wo), transmit_o, &le, &light)) {
+            SurfaceHit so;
+            if (delta_lobe(sc, m, &sh, d, f, wi, base, bump_n0, (bs.flags & BSDF_REFLECTION) ? 1.0f : 0.0f, &p_o, &wo_o, &w_o, &transmit_o)) {
+                vec3 o_o = spawn_ray_origin(sc->geom.num_tris, sh.prim, sh.p, sh.ng, wo_o, RAY_OFFSET_REL);
+                trace_emission(sc, o_o, wo_o, sh.prim, &so, &le, &light);
                 bool covered_o = false;
 #ifdef SMS
                 bool chain_o = sms_chain && !(is_caster && !sms_event(m, transmit_o));
                 covered_o = light >= 0 && sms_covers(sc, sms_depth, chain_o, depth - sms_depth, light);
 #endif
-                if (!covered_o) {
-                    vec3 c = beta * bo.weight * le * bo.pdf;
+                if (!covered_o && !v3_is_black(le)) {
+                    vec3 c = beta * w_o * le;
                     res.L += c;
 #ifdef CAUSTICS_LAYER
                     if (caustic_state == CAUSTIC_CHAIN) res.caustic += c;
@@ -422,11 +417,8 @@ SIMD_SAFE_INLINE PathResult trace_path(const SceneData* sc, vec3 o, vec3 d, Rng*
 #endif
         if (bs.flags == 0 || !(v3_max_comp(bs.weight) > 0.0f)) break;
         vec3 wo_world = frame_to_world(f, bs.wo);
-        // Shading normals (interpolated or mapped) can send a sample to the wrong side of the
-        // actual surface; such samples carry no energy in a consistent model.
         bool transmit = (bs.flags & BSDF_TRANSMISSION) != 0;
-        float side_in = v3_dot(-d, sh.ng), side_out = v3_dot(wo_world, sh.ng);
-        if (transmit ? (side_in * side_out >= 0.0f) : (side_in * side_out <= 0.0f)) break;
+        if (leaves_wrong_side(sh.ng, -d, wo_world, transmit)) break;
 #ifdef SMS
         if (is_caster && !sms_event(m, transmit)) sms_chain = false;
         // SMS weighs its chains by bsdf_eval at the receiver, which has no delta lobe: a path

@@ -8,8 +8,8 @@ against float64 numpy:
   its rays' angles, and must come out at 4 spp with no noise. Picking one lobe a vertex (with
   probability F) would be a few percent off at 4 spp;
 - a diffuse floor lit through a thin glass pane by a large emitter above it, or by a constant
-  environment: past a diffuse vertex, the lobe not taken at the pane gets one ray
-  (emission_along), and the floor's mean radiance must be the Fresnel-weighted integral.
+  environment: past a diffuse vertex, the lobe not taken at the pane gets one ray (delta_lobe,
+  trace_emission), and the floor's mean radiance must be the Fresnel-weighted integral.
 
 The Fresnel terms are the unpolarised ones, averaged over each pixel's footprint."""
 
@@ -18,6 +18,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 
+from fresnel64 import fresnel_from_outside
 from mitsuba_oracle import scene_header, write
 
 W = H = 8
@@ -68,14 +69,6 @@ ENVIRONMENT = f"""
 SHEET_ENV = SHEET_GLASS + ENVIRONMENT
 
 
-def fresnel_unpolarised(cos_i: np.ndarray, eta: float) -> np.ndarray:
-    sin_t2 = (1.0 - cos_i**2) / eta**2
-    cos_t = np.sqrt(1.0 - sin_t2)
-    rs = (cos_i - eta * cos_t) / (cos_i + eta * cos_t)
-    rp = (eta * cos_i - cos_t) / (eta * cos_i + cos_t)
-    return 0.5 * (rs**2 + rp**2)
-
-
 def expected_image(slab: bool = False, env: bool = False, sub: int = 64) -> np.ndarray:
     """Each pixel's mean over a sub x sub grid of its footprint (a box filter). The slab's faces
     are parallel, so each sees the same F; at max_depth 5 a path meets the lights after 1 to 4
@@ -87,7 +80,7 @@ def expected_image(slab: bool = False, env: bool = False, sub: int = 64) -> np.n
     x = (2.0 * u[None, :] - 1.0) * t
     y = (2.0 * v[:, None] - 1.0) * t * H / W
     cos_i = 1.0 / np.sqrt(1.0 + x**2 + y**2)
-    F = fresnel_unpolarised(cos_i, ETA)
+    F = fresnel_from_outside(cos_i, ETA)
     if slab:
         T = 1.0 - F
         value = F * L_TOP + T**2 * L_BOTTOM + F * T**2 * L_TOP + F**2 * T**2 * L_BOTTOM
@@ -141,7 +134,7 @@ def test_the_lobe_not_taken_after_a_diffuse_vertex_gets_its_share(tmp_path, cl_d
     from causticl.scene import load_scene
 
     theta = (np.arange(200000) + 0.5) / 200000 * (np.pi / 2)
-    R = fresnel_unpolarised(np.cos(theta), ETA)
+    R = fresnel_from_outside(np.cos(theta), ETA)
     transmittance = (1.0 - R) / (1.0 + R)
     expected = PANE_ALBEDO * L_TOP * np.sum(transmittance * 2.0 * np.cos(theta) * np.sin(theta)) * (np.pi / 2) / theta.size
     scene = load_scene(write(tmp_path, "pane.xml", PANE if light == "area" else PANE_ENV))

@@ -16,6 +16,7 @@ import math
 import numpy as np
 import pytest
 
+from fresnel64 import fresnel_from_outside
 from mitsuba_oracle import scene_header, write
 
 # ---------------------------------------------------------------------------------------------
@@ -48,15 +49,6 @@ FLAT_SCENE = scene_header(SIDE, SIDE, FOV, f'origin="{EYE[0]}, {EYE[1]}, 0" targ
 </scene>
 """
 COS_I = math.sqrt(0.5)  # the light's cosine on the floor, the mirror and the water alike
-
-
-def fresnel(cos_i: np.ndarray, eta: float) -> np.ndarray:
-    """Unpolarized Fresnel reflectance of a dielectric seen from outside (float64)."""
-    cos_i = np.asarray(cos_i, np.float64)
-    cos_t = np.sqrt(1.0 - (1.0 - cos_i**2) / eta**2)
-    rs = (cos_i - eta * cos_t) / (cos_i + eta * cos_t)
-    rp = (eta * cos_i - cos_t) / (eta * cos_i + cos_t)
-    return 0.5 * (rs**2 + rp**2)
 
 
 def pixel_rays(sub: int = 4):
@@ -100,8 +92,8 @@ def flat_expectations():
     # The floor under the water gets E (1 - F) cos(theta_i) (the beam's footprint is the
     # surface's) and is seen through it, by radiance scaled by (1 - F) / eta^2 (Mitsuba's radiance
     # mode): a camera sample either transmits, weighing 1 / eta^2, or reflects, with probability F.
-    under = beam * (1.0 - fresnel(COS_I, ETA))
-    expected = under * ((1.0 - fresnel(cos_v, ETA)) / ETA**2).mean(-1)
+    under = beam * (1.0 - fresnel_from_outside(COS_I, ETA))
+    expected = under * ((1.0 - fresnel_from_outside(cos_v, ETA)) / ETA**2).mean(-1)
     return mirror, water, direct, beam, expected, under / ETA**2
 
 
