@@ -20,6 +20,18 @@
 #include "bsdf/thindielectric.h"
 #include "bsdf/roughplastic.h"
 
+// Glass, smooth or thin: the delta surfaces that both reflect and refract, where a path picks
+// one of two lobes.
+inline bool bsdf_has_two_delta_lobes(const Material* m) {
+#ifdef HAS_DIELECTRIC
+    if (m->kind == MAT_DIELECTRIC) return true;
+#endif
+#ifdef HAS_THINDIELECTRIC
+    if (m->kind == MAT_THINDIELECTRIC) return true;
+#endif
+    return false;
+}
+
 // Smooth conductors, dielectrics and thin dielectrics: only bsdf_sample sees them; eval and pdf
 // are 0, and no light is sampled at them. Plastic's delta lobe sits beside a diffuse one, so
 // plastic is not delta: eval and pdf give the diffuse lobe, and a sample of the delta lobe says
@@ -28,13 +40,7 @@ inline bool bsdf_is_delta(const Material* m) {
 #ifdef HAS_CONDUCTOR
     if (m->kind == MAT_CONDUCTOR) return true;
 #endif
-#ifdef HAS_DIELECTRIC
-    if (m->kind == MAT_DIELECTRIC) return true;
-#endif
-#ifdef HAS_THINDIELECTRIC
-    if (m->kind == MAT_THINDIELECTRIC) return true;
-#endif
-    return false;
+    return bsdf_has_two_delta_lobes(m);
 }
 
 // Mitsuba's "twosided" around a reflecting BSDF: seen from below, the surface behaves as seen

@@ -96,12 +96,12 @@ inline bool skip_area_emitters(const SceneData* sc, vec3 d, Hit* h, SurfaceHit* 
 // Emission behind glass, counted over every lobe (docs/architecture.md, "Emission behind glass").
 // A glass vertex picks reflection or refraction with probability F or 1 - F at weight 1, so a
 // bright light behind the rarely picked lobe came as rare samples of its full radiance: the
-// highlight on sphere's ball, the light seen through slab, and the reflection caustics. Camera
-// paths through delta surfaces only sum every lobe up to CAMERA_TREE_DEPTH vertices
-// (camera_delta_emission); at any other glass vertex the lobe not taken (delta_lobe) gets one
-// extra ray (trace_emission), and the taken one's light at the next vertex is scaled by its
-// probability (emit_scale). The expectation is unchanged, and no random number is drawn for it, so every other
-// sample stays as it was.
+// highlight on sphere's ball, the light seen through slab, and the reflection caustics. Paths
+// through delta surfaces only, past the camera or past a vertex that is not delta, sum every lobe
+// up to DELTA_TREE_DEPTH vertices (delta_tree_emission); at any other glass vertex the lobe not
+// taken (delta_lobe) gets one extra ray (trace_emission), and the taken one's light at the next
+// vertex is scaled by its probability (emit_scale). The expectation is unchanged, and no random
+// number is drawn for it, so every other sample stays as it was.
 #if defined(HAS_AREA_LIGHT) || defined(HAS_ENV_LIGHT) || defined(HAS_ENVMAP)
 #define SPLIT_DELTA_LOBES
 #endif
@@ -144,15 +144,17 @@ inline bool trace_emission(const SceneData* sc, vec3 o, vec3 d, int skip, Surfac
     return false;
 }
 
-// Camera paths whose vertices are all delta up to a light (the light seen through glass or in a
-// mirror) are not sampled but summed over every lobe, for lights at most this many vertices
-// behind the camera's first hit: each lobe choice on them is a factor F or 1 - F of rarity, and on
-// slab the light seen after two reflections inside the glass came as a weight-1 sample of 1e5
-// about once in five million. 4 takes in those (two reflections between entering and leaving)
-// and costs at most 2 + 4 + 8 + 16 rays a camera sample, only where the camera sees glass.
-#define CAMERA_TREE_DEPTH 4
+// Past the camera or a vertex that is not delta, the lights met through delta surfaces only are
+// not sampled but summed over every lobe, up to this many vertices behind the first delta one:
+// each lobe choice on such a path is a factor F or 1 - F of rarity. On slab the light seen after
+// two reflections inside the glass came as a weight-1 sample of 1e5 about once in five million,
+// and the floor's light after reflections inside it as a sample of about 6e4 in one pixel of a
+// 32-spp reference whose neighbours are about 0.1 (summed, it is 25 in that pixel).
+// 4 takes in those (two reflections between entering and leaving) and costs at most 2 + 4 + 8 +
+// 16 rays, only where the ray meets glass (a convex glass body: about 2 a level).
+#define DELTA_TREE_DEPTH 4
 // A depth-first walk of the lobe tree holds at most one pending sibling a level.
-#define CAMERA_TREE_STACK (CAMERA_TREE_DEPTH + 1)
+#define DELTA_TREE_STACK (DELTA_TREE_DEPTH + 1)
 
 // One lobe of the delta material m at sh, met along d, in its shading frame f (wi = -d there;
 // bump_n0 the unperturbed normal where m is bump-mapped): u_lobe 0 picks the first lobe
@@ -173,10 +175,10 @@ inline bool delta_lobe(const SceneData* sc, const Material* m, const SurfaceHit*
     return !leaves_wrong_side(sh->ng, -d, *wo, *transmit) && v3_max_comp(*w) > 0.0f;
 }
 
-// Every lobe of the delta material m at sh, met along d, into wo and w (weights with their
-// probabilities folded in); how many (a glass surface 2, a mirror 1, fewer where a lobe carries
-// nothing).
-inline int delta_lobes(const SceneData* sc, const Material* m, const SurfaceHit* sh, vec3 d, vec3 wo[2], vec3 w[2]) {
+// Every lobe of the delta material m at sh, met along d, into wo, w (weights with their
+// probabilities folded in) and transmit; how many (a glass surface 2, a mirror 1, fewer where a
+// lobe carries nothing).
+inline int delta_lobes(const SceneData* sc, const Material* m, const SurfaceHit* sh, vec3 d, vec3 wo[2], vec3 w[2], bool transmit[2]) {
     Frame f = shading_frame(sc, m, sh);
     vec3 n0 = v3(0.0f, 0.0f, 1.0f);
 #ifdef HAS_BUMPMAP
@@ -186,54 +188,93 @@ inline int delta_lobes(const SceneData* sc, const Material* m, const SurfaceHit*
     vec3 base = material_base_color(sc, m, sh->uv);
     int n = 0;
     float p, p2;
-    bool transmit;
-    if (delta_lobe(sc, m, sh, d, f, wi, base, n0, 0.0f, &p, &wo[n], &w[n], &transmit)) n += 1;
-    if (p < 1.0f && delta_lobe(sc, m, sh, d, f, wi, base, n0, 1.0f, &p2, &wo[n], &w[n], &transmit)) n += 1;
+    if (delta_lobe(sc, m, sh, d, f, wi, base, n0, 0.0f, &p, &wo[n], &w[n], &transmit[n])) n += 1;
+    if (p < 1.0f && delta_lobe(sc, m, sh, d, f, wi, base, n0, 1.0f, &p2, &wo[n], &w[n], &transmit[n])) n += 1;
     return n;
 }
 
-// The emission that camera paths through delta vertices only meet at vertices 1 .. last, summed
-// over every lobe of every such vertex; sh is the camera ray's first hit, a delta surface of
-// material m, met along d. What the tree's vertices that are not delta scatter further is the
-// path's to sample, as for any vertex.
-inline vec3 camera_delta_emission(const SceneData* sc, const SurfaceHit* sh, const Material* m, vec3 d, int last) {
-    vec3 sum = v3s(0.0f);
-    vec3 st_o[CAMERA_TREE_STACK], st_d[CAMERA_TREE_STACK], st_w[CAMERA_TREE_STACK];
-    int st_prim[CAMERA_TREE_STACK], st_depth[CAMERA_TREE_STACK];
+// The state a branch of the lobe tree carries for SMS's coverage rule and the caustics layer, as
+// the path's own (trace_path) would be after the vertex the branch leaves.
+typedef struct {
+    bool sms_chain;   // every vertex since the SMS receiver may be a vertex of its chain
+    int caustic;      // CAUSTIC_* after that vertex
+} TreeBranchState;
+
+// Add to *res the emission that paths through delta vertices only meet at vertices depth + 1 ..
+// depth + last, summed over every lobe of every such vertex, weighted by beta: sh is the path's
+// vertex depth, a delta surface of material m met along d, the first past the camera or past a
+// vertex that is not delta. at is the path's state after that vertex (sms_depth its receiver's
+// depth, -1: none). What the tree's vertices that are not delta scatter further is the path's to
+// sample, as for any vertex.
+inline void delta_tree_emission(const SceneData* sc, SurfaceHit s, Material mat, vec3 dir, int depth, int last, vec3 beta, int sms_depth, TreeBranchState at, PathResult* res) {
+    vec3 st_o[DELTA_TREE_STACK], st_d[DELTA_TREE_STACK], st_w[DELTA_TREE_STACK];
+    int st_prim[DELTA_TREE_STACK], st_vertex[DELTA_TREE_STACK];
+    TreeBranchState st[DELTA_TREE_STACK];
     int top = 0;
-    vec3 wo[2], w[2];
-    int n = delta_lobes(sc, m, sh, d, wo, w);
-    for (int k = 0; k < n; ++k) {
-        st_o[top] = spawn_ray_origin(sc->geom.num_tris, sh->prim, sh->p, sh->ng, wo[k], RAY_OFFSET_REL);
-        st_d[top] = wo[k];
-        st_w[top] = w[k];
-        st_prim[top] = sh->prim;
-        st_depth[top] = 1;
-        top += 1;
-    }
-    while (top > 0) {
-        top -= 1;
-        vec3 dir = st_d[top], weight = st_w[top];
-        int j = st_depth[top];
-        SurfaceHit s;
-        vec3 le;
-        int light;
-        bool hit = trace_emission(sc, st_o[top], dir, st_prim[top], &s, &le, &light);
-        sum += weight * le;
-        if (!hit || j >= last) continue;
-        Material mat = sc->materials[sc->surf.shapes[s.shape].material];
-        if (!bsdf_is_delta(&mat)) continue;
-        n = delta_lobes(sc, &mat, &s, dir, wo, w);
-        for (int k = 0; k < n && top < CAMERA_TREE_STACK; ++k) {
+    int end = depth + last;
+    vec3 weight = beta;
+    for (;;) {
+        // Expand the delta vertex s (index depth) into its lobes.
+        vec3 wo[2], w[2];
+        bool transmit[2];
+        int n = delta_lobes(sc, &mat, &s, dir, wo, w, transmit);
+        bool is_caster = (sc->surf.shapes[s.shape].flags & SHAPE_CASTER) != 0;
+        for (int k = 0; k < n && top < DELTA_TREE_STACK; ++k) {
             st_o[top] = spawn_ray_origin(sc->geom.num_tris, s.prim, s.p, s.ng, wo[k], RAY_OFFSET_REL);
             st_d[top] = wo[k];
             st_w[top] = weight * w[k];
             st_prim[top] = s.prim;
-            st_depth[top] = j + 1;
+            st_vertex[top] = depth + 1;
+            st[top] = at;
+#ifdef SMS
+            st[top].sms_chain = at.sms_chain && !(is_caster && !sms_event(&mat, transmit[k]));
+#endif
             top += 1;
         }
+        // Trace pending branches until one meets a delta vertex within reach.
+        bool expand = false;
+        while (top > 0 && !expand) {
+            top -= 1;
+            int light;
+            vec3 le;
+            SurfaceHit hit_s;
+            bool hit = trace_emission(sc, st_o[top], st_d[top], st_prim[top], &hit_s, &le, &light);
+            int v = st_vertex[top];
+            TreeBranchState b = st[top];
+            bool covered = false;
+#ifdef SMS
+            covered = light >= 0 && sms_covers(sc, sms_depth, b.sms_chain, v - sms_depth - 1, light);
+#endif
+            if (!covered && !v3_is_black(le)) {
+                vec3 c = st_w[top] * le;
+                res->L += c;
+#ifdef CAUSTICS_LAYER
+                if (b.caustic == CAUSTIC_CHAIN) res->caustic += c;
+#endif
+            }
+            if (!hit || v >= end) continue;
+            Material next = sc->materials[sc->surf.shapes[hit_s.shape].material];
+            if (!bsdf_is_delta(&next)) continue;
+            // As the path does at vertex v: the chain ends where v cannot be one of its vertices,
+            // and light that passed a delta surface that is neither caster nor bouncer starts no
+            // caustic chain.
+            int flags = sc->surf.shapes[hit_s.shape].flags;
+#ifdef SMS
+            int idx = v - sms_depth - 1;
+            int need = idx == 0 ? SHAPE_CASTER : (SHAPE_CASTER | SHAPE_BOUNCER);
+            if (sms_depth < 0 || !(flags & need) || idx >= MAX_CHAIN || !(flags & (SHAPE_CASTER | SHAPE_BOUNCER))) b.sms_chain = false;
+#endif
+            b.caustic = (flags & (SHAPE_CASTER | SHAPE_BOUNCER)) && b.caustic != CAUSTIC_NONE ? CAUSTIC_CHAIN : CAUSTIC_NONE;
+            s = hit_s;
+            mat = next;
+            dir = st_d[top];
+            weight = st_w[top];
+            depth = v;
+            at = b;
+            expand = true;
+        }
+        if (!expand) break;
     }
-    return sum;
 }
 #endif
 
@@ -254,15 +295,11 @@ SIMD_SAFE_INLINE PathResult trace_path(const SceneData* sc, vec3 o, vec3 d, Rng*
     // The share of the emission at the next vertex that this path counts: the taken lobe's
     // probability behind a split vertex (SPLIT_DELTA_LOBES), else all of it.
     float emit_scale = 1.0f;
-    // Every vertex so far is delta: a light met now, 1 .. tree_last vertices behind the camera
-    // ray's first hit, is camera_delta_emission's (tree_last 0: the scene has no glass).
-    bool camera_prefix = true;
-#ifdef SPLIT_DELTA_LOBES
-    int tree_last = max_depth - 1 < CAMERA_TREE_DEPTH ? max_depth - 1 : CAMERA_TREE_DEPTH;
-#else
-    int tree_last = 0;
-#endif
-#define IN_CAMERA_TREE(vertex) (camera_prefix && (vertex) >= 1 && (vertex) <= tree_last)
+    // The last vertex whose light delta_tree_emission counted (-1: none), and whether no tree has
+    // started since the camera or the last vertex that is not delta. A tree starts at the first
+    // glass vertex past either: a mirror before it has one lobe, whose ray the path traces anyway.
+    int tree_end = -1;
+    bool tree_allowed = true;
 #ifdef SMS
     int sms_depth = -1;     // depth of the receiver whose SMS request covers the chain that follows
     bool sms_chain = false; // every vertex after it so far may be a vertex of an SMS chain
@@ -281,7 +318,7 @@ SIMD_SAFE_INLINE PathResult trace_path(const SceneData* sc, vec3 o, vec3 d, Rng*
             // hide_emitters hides the environment from camera rays too; seen through a specular
             // surface it shows, as in Mitsuba 3 (whose test is that the path met a surface).
             int e = sc->consts->env_light;
-            if (e >= 0 && !(depth == 0 && sc->consts->hide_emitters) && !IN_CAMERA_TREE(depth)) {
+            if (e >= 0 && !(depth == 0 && sc->consts->hide_emitters) && depth > tree_end) {
                 float env_pdf;
                 vec3 le = env_light_eval(sc, e, d, &env_pdf);
                 float w = prev_delta ? 1.0f : mis_power(prev_pdf, env_pdf);
@@ -307,7 +344,7 @@ SIMD_SAFE_INLINE PathResult trace_path(const SceneData* sc, vec3 o, vec3 d, Rng*
 #endif
 #ifdef HAS_AREA_LIGHT
         // Only area lights are hit: every other kind has no shape.
-        if (shp->emitter >= 0 && v3_dot(sh.ng, d) < 0.0f && !covered && !IN_CAMERA_TREE(depth)) {
+        if (shp->emitter >= 0 && v3_dot(sh.ng, d) < 0.0f && !covered && depth > tree_end) {
             float w = prev_delta ? 1.0f : mis_power(prev_pdf, area_light_pdf(sc, shp->emitter, prev_p, sh.p, sh.ng));
             vec3 c = beta * v3_from4(sc->lights[shp->emitter].radiance) * (w * emit_scale);
             res.L += c;
@@ -336,9 +373,6 @@ SIMD_SAFE_INLINE PathResult trace_path(const SceneData* sc, vec3 o, vec3 d, Rng*
 #endif
         vec3 wi = frame_to_local(f, -d);
         vec3 base = material_base_color(sc, m, sh.uv);
-#ifdef SPLIT_DELTA_LOBES
-        if (depth == 0 && bsdf_is_delta(m) && tree_last >= 1) res.L += camera_delta_emission(sc, &sh, m, d, tree_last);
-#endif
         if (!bsdf_is_delta(m)) {
             LightSample ls = light_sample(sc, sh.p, rng_next(rng), rng_next2(rng));
             if (ls.pdf > 0.0f) {
@@ -381,6 +415,26 @@ SIMD_SAFE_INLINE PathResult trace_path(const SceneData* sc, vec3 o, vec3 d, Rng*
             }
         }
 #endif
+#ifdef SPLIT_DELTA_LOBES
+        if (tree_allowed && bsdf_has_two_delta_lobes(m)) {
+            // depth + 1 < max_depth here, so the tree reaches at least one vertex.
+            int last = max_depth - 1 - depth < DELTA_TREE_DEPTH ? max_depth - 1 - depth : DELTA_TREE_DEPTH;
+            TreeBranchState at;
+            at.sms_chain = false;
+#ifdef SMS
+            at.sms_chain = sms_chain;
+#else
+            int sms_depth = -1;
+#endif
+            at.caustic = CAUSTIC_NONE;
+#ifdef CAUSTICS_LAYER
+            at.caustic = caustic_state;
+#endif
+            delta_tree_emission(sc, sh, mat, d, depth, last, beta, sms_depth, at, &res);
+            tree_end = depth + last;
+            tree_allowed = false;
+        }
+#endif
         float u_lobe = rng_next(rng);
         BSDFSample bs = bsdf_sample(m, SCENE_BSDF_TABLES(sc), base, wi, u_lobe, rng_next2(rng));
 #ifdef HAS_BUMPMAP
@@ -390,7 +444,7 @@ SIMD_SAFE_INLINE PathResult trace_path(const SceneData* sc, vec3 o, vec3 d, Rng*
 #ifdef SPLIT_DELTA_LOBES
         // Before the taken lobe is judged: the other lobe's emission counts even where the taken
         // one ends the path.
-        if (bsdf_is_delta(m) && bs.flags != 0 && bs.pdf < 1.0f && !IN_CAMERA_TREE(depth + 1)) {
+        if (bsdf_is_delta(m) && bs.flags != 0 && bs.pdf < 1.0f && depth + 1 > tree_end) {
             emit_scale = bs.pdf;
             vec3 wo_o, w_o, le;
             float p_o;
@@ -426,7 +480,10 @@ SIMD_SAFE_INLINE PathResult trace_path(const SceneData* sc, vec3 o, vec3 d, Rng*
         // path tracer keeps what it finds.
         if (sms_depth == depth && (bs.flags & BSDF_DELTA)) sms_chain = false;
 #endif
-        camera_prefix = camera_prefix && bsdf_is_delta(m);
+        if (!bsdf_is_delta(m)) {
+            tree_allowed = true;
+            tree_end = -1;
+        }
         beta *= bs.weight;
         eta *= bs.eta;
         prev_delta = (bs.flags & BSDF_DELTA) != 0;
@@ -442,5 +499,4 @@ SIMD_SAFE_INLINE PathResult trace_path(const SceneData* sc, vec3 o, vec3 d, Rng*
         skip = sh.prim;
     }
     return res;
-#undef IN_CAMERA_TREE
 }

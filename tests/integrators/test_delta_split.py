@@ -4,12 +4,13 @@ against float64 numpy:
 - a camera looks down at a glass sheet, or a glass slab, between two large emitters, one above
   (seen by reflection) and one below (seen through the glass), or at the sheet under a constant
   environment. A camera path through glass alone reaches the lights by a fixed set of lobe
-  sequences, which the path tracer sums (camera_delta_emission). So each pixel's value is fixed by
+  sequences, which the path tracer sums (delta_tree_emission). So each pixel's value is fixed by
   its rays' angles, and must come out at 4 spp with no noise. Picking one lobe a vertex (with
   probability F) would be a few percent off at 4 spp;
 - a diffuse floor lit through a thin glass pane by a large emitter above it, or by a constant
-  environment: past a diffuse vertex, the lobe not taken at the pane gets one ray (delta_lobe,
-  trace_emission), and the floor's mean radiance must be the Fresnel-weighted integral.
+  environment, and a small floor lit through a thick slab by a square light: past the floor, the
+  lobes of the glass are summed too, and the floor's mean radiance must be the Fresnel-weighted
+  integral, with SMS's chains counted once.
 
 The Fresnel terms are the unpolarised ones, averaged over each pixel's footprint."""
 
@@ -129,7 +130,8 @@ PANE_ENV = PANE_FLOOR + ENVIRONMENT
 def test_the_lobe_not_taken_after_a_diffuse_vertex_gets_its_share(tmp_path, cl_device, light):
     """The floor's radiance is albedo L times the cosine-weighted mean of the pane's
     transmittance (1 - R) / (1 + R) (R + T^2 R (1 + R^2 + ...) reflected). Next-event estimation
-    sees the light blocked by the pane, so all of it comes from BSDF samples through the pane."""
+    sees the light blocked by the pane, so all of it comes from BSDF samples through the pane,
+    whose two lobes the path tracer sums there."""
     from causticl.rendering.engine import render
     from causticl.scene import load_scene
 
@@ -143,4 +145,73 @@ def test_the_lobe_not_taken_after_a_diffuse_vertex_gets_its_share(tmp_path, cl_d
     # Each sample is albedo L (1 - R) / (1 + R) at its direction: its spread is under 0.3 of the
     # mean, so the image mean's standard error is under 0.3 / sqrt(pixels x spp).
     se = 0.3 * expected / np.sqrt(image.size * spp)
+    assert abs(image.mean() - expected) < 5.0 * se, (image.mean(), expected, se)
+
+
+
+# A small diffuse floor at z = 0 (half-size FLOOR_HALF: what the slab reflects back to it is under
+# 1e-4 of its light), a thick glass slab above it (bottom face facing down at z = 1, top facing up
+# at z = 1.5, both wide), a square light of half-size LIGHT_HALF facing down at z = 2 and tagged
+# for SMS. A narrow camera looks at the floor's centre from z = 0.5.
+FLOOR_HALF, LIGHT_HALF, SLAB_HALF = 0.05, 1.0, 2.0
+SLAB_BOTTOM, SLAB_TOP, LIGHT_Z = 1.0, 1.5, 2.0
+SLAB_LIT = scene_header(16, 16, fov=2.0, lookat='origin="0, 0, 0.5" target="0, 0, 0"', max_depth=-1) + f"""
+    <shape type="rectangle">
+        <transform name="to_world"><scale value="{FLOOR_HALF}"/></transform>
+        <bsdf type="diffuse"><rgb name="reflectance" value="{PANE_ALBEDO}"/></bsdf>
+    </shape>
+    <shape type="rectangle">
+        <transform name="to_world"><scale value="{SLAB_HALF}"/><rotate x="1" angle="180"/><translate z="{SLAB_BOTTOM}"/></transform>
+        {GLASS}
+    </shape>
+    <shape type="rectangle">
+        <transform name="to_world"><scale value="{SLAB_HALF}"/><translate z="{SLAB_TOP}"/></transform>
+        {GLASS}
+    </shape>
+    <shape type="rectangle">
+        <transform name="to_world"><scale value="{LIGHT_HALF}"/><rotate x="1" angle="180"/><translate z="{LIGHT_Z}"/></transform>
+        <bsdf type="diffuse"><rgb name="reflectance" value="0"/></bsdf>
+        <emitter type="area">
+            <rgb name="radiance" value="{L_TOP}"/>
+            <boolean name="caustic_emitter_multi" value="true"/>
+        </emitter>
+    </shape>
+</scene>
+"""
+
+
+def floor_radiance_through_slab(n: int = 4000, round_trips: int = 6) -> float:
+    """The floor centre's radiance, albedo / pi times the integral over the upper hemisphere of
+    cos theta times the light seen along each direction after k round trips inside the slab, each
+    passing (1 - F)^2 F^(2k) (F the same at both faces by reciprocity): the ray's reach on the
+    light's plane is (bottom + light - top) tan theta + (2k + 1) thickness tan theta_t."""
+    theta = (np.arange(n) + 0.5) / n * (np.pi / 2)
+    phi = (np.arange(n) + 0.5) / n * (2.0 * np.pi)
+    F = fresnel_from_outside(np.cos(theta), ETA)
+    tan_t = np.tan(np.arcsin(np.sin(theta) / ETA))
+    total = 0.0
+    for k in range(round_trips):
+        reach = (SLAB_BOTTOM + LIGHT_Z - SLAB_TOP) * np.tan(theta) + (2 * k + 1) * (SLAB_TOP - SLAB_BOTTOM) * tan_t
+        x, y = reach[:, None] * np.cos(phi)[None, :], reach[:, None] * np.sin(phi)[None, :]
+        seen = (np.abs(x) <= LIGHT_HALF) & (np.abs(y) <= LIGHT_HALF)
+        passed = (1.0 - F) ** 2 * F ** (2 * k) * np.cos(theta) * np.sin(theta)
+        total += np.sum(passed[:, None] * seen) * (np.pi / 2 / n) * (2.0 * np.pi / n)
+    return PANE_ALBEDO / np.pi * L_TOP * total
+
+
+@pytest.mark.parametrize("method", ["pt", "sms", "sms-unbiased"])
+def test_light_through_a_thick_slab_onto_a_floor_is_counted_once(tmp_path, cl_device, method):
+    """Past the floor (a vertex that is not delta) the slab's lobes are summed as a tree
+    (delta_tree_emission). With SMS the floor -> refract -> refract -> light chain is SMS's, so
+    the tree must leave that lobe sequence out and count the rest (the light after reflections
+    inside the slab) once."""
+    from causticl.rendering.engine import render
+    from causticl.scene import load_scene
+
+    expected = floor_radiance_through_slab()
+    scene = load_scene(write(tmp_path, "slab_floor.xml", SLAB_LIT))
+    image = render(scene, method=method, spp=64, seed=7, device=cl_device, progress=False).image[..., 0].astype(np.float64)
+    # The pixels are independent estimates of the same radiance (the camera's footprint on the
+    # floor is 0.02 wide, where the radiance varies by under 1e-4).
+    se = image.std(ddof=1) / np.sqrt(image.size)
     assert abs(image.mean() - expected) < 5.0 * se, (image.mean(), expected, se)
