@@ -148,10 +148,10 @@ def test_the_lobe_not_taken_after_a_diffuse_vertex_gets_its_share(tmp_path, cl_d
     assert abs(image.mean() - expected) < 5.0 * se, (image.mean(), expected, se)
 
 
-
 # A small diffuse floor at z = 0 (half-size FLOOR_HALF: what the slab reflects back to it is under
 # 1e-4 of its light), a thick glass slab above it (bottom face facing down at z = 1, top facing up
-# at z = 1.5, both wide), a square light of half-size LIGHT_HALF facing down at z = 2 and tagged
+# at z = 1.5, of half-size SLAB_HALF: every ray from the floor to the light stays inside it), a
+# square light of half-size LIGHT_HALF facing down at z = 2 and tagged
 # for SMS. A narrow camera looks at the floor's centre from z = 0.5.
 FLOOR_HALF, LIGHT_HALF, SLAB_HALF = 0.05, 1.0, 2.0
 SLAB_BOTTOM, SLAB_TOP, LIGHT_Z = 1.0, 1.5, 2.0
@@ -212,6 +212,6 @@ def test_light_through_a_thick_slab_onto_a_floor_is_counted_once(tmp_path, cl_de
     scene = load_scene(write(tmp_path, "slab_floor.xml", SLAB_LIT))
     image = render(scene, method=method, spp=64, seed=7, device=cl_device, progress=False).image[..., 0].astype(np.float64)
     # The pixels are independent estimates of the same radiance (the camera's footprint on the
-    # floor is 0.02 wide, where the radiance varies by under 1e-4).
+    # floor is 0.02 wide, where the radiance varies by about 1e-4).
     se = image.std(ddof=1) / np.sqrt(image.size)
     assert abs(image.mean() - expected) < 5.0 * se, (image.mean(), expected, se)
