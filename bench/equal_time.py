@@ -23,8 +23,12 @@ converge to, made here with --ref-spp), both cached under bench/results/. Each g
 and each reference's own noise (RMSE, from the spread of its independent halves) is printed
 beside the best method's error: it must be at most a third of it for the ranking to mean much.
 
+With --sampler low-discrepancy every render, the references made here too, places its film
+samples by a low-discrepancy sequence per pixel (render.sampler) instead of the scenes' own
+independent ones.
+
     python bench/equal_time.py [--time 60] [--scenes ring-normalmapped,plane,sphere,slab,ring] [--sweep sphere,slab] [--seeds 5]
-                               [--size WxH] [--ref-spp 4096]
+                               [--size WxH] [--ref-spp 4096] [--sampler low-discrepancy]
 """
 
 from __future__ import annotations
@@ -38,16 +42,27 @@ from causticl.commands.compare import trimmed_rmse
 from causticl.rendering.engine import render
 from causticl.rendering.film import rmse
 from causticl.scene import load_scene
+from causticl.scene.limits import SAMPLERS
+
+
+# Settings every render of this run gets on top of the scene's own (--sampler).
+SCENE_SETTINGS: dict = {}
+
+
+def bench_scene(name: str, size: tuple[int, int], **settings):
+    return load_scene(name, width=size[0], height=size[1], **SCENE_SETTINGS, **settings)
 
 
 def made_reference(name: str, size: tuple[int, int], spp: int, clamp: bool) -> dict:
     """An sms-unbiased reference (clamp on or off) from two independent halves, cached under
     bench/results/: image, caustics layer and its noise RMSE (the halves' difference / 2)."""
-    path = RESULTS / f"eqt_ref_{name}_{size[0]}x{size[1]}_{spp}spp_{'clamped' if clamp else 'unclamped'}.npz"
+    sampler = SCENE_SETTINGS.get("render.sampler")
+    tag = f"_{sampler}" if sampler else ""
+    path = RESULTS / f"eqt_ref_{name}_{size[0]}x{size[1]}_{spp}spp_{'clamped' if clamp else 'unclamped'}{tag}.npz"
     if not path.exists():
         halves = []
         for k in range(2):
-            scene = load_scene(name, width=size[0], height=size[1], **{"sms.clamp_geometry": clamp})
+            scene = bench_scene(name, size, **{"sms.clamp_geometry": clamp})
             halves.append(render(scene, method="sms-unbiased", spp=max(1, spp // 2), seed=5000 + k, progress=False, caustics_layer=True))
         RESULTS.mkdir(parents=True, exist_ok=True)
         np.savez(
@@ -156,8 +171,11 @@ def main() -> None:
     ap.add_argument("--seeds", type=int, default=5, help="renders per method (seeds 0..K-1), errors pooled")
     ap.add_argument("--size", help="WxH for every scene instead of the bench resolutions (smoke runs)")
     ap.add_argument("--ref-spp", type=int, default=4096, help="samples of the references made here")
+    ap.add_argument("--sampler", choices=SAMPLERS, help="film samples of every render (render.sampler); default: each scene's own")
     ap.add_argument("--json", help="write the results here")
     args = ap.parse_args()
+    if args.sampler:
+        SCENE_SETTINGS["render.sampler"] = args.sampler
     results = {"time_s": args.time, "equal_time": {}, "sweep": {}}
     for name in [s for s in args.scenes.split(",") if s]:
         size = tuple(int(v) for v in args.size.lower().split("x")) if args.size else BENCH_SIZE[name]
@@ -167,7 +185,7 @@ def main() -> None:
         runs = {m: [] for m in methods}
         for seed in range(args.seeds):
             for method in methods:
-                runs[method].append(run(load_scene(name, width=size[0], height=size[1]), method, args.time, ref, noise, ref_caustic, seed=seed, refs=refs))
+                runs[method].append(run(bench_scene(name, size), method, args.time, ref, noise, ref_caustic, seed=seed, refs=refs))
         rows = [pool(runs[m], noise) for m in methods]
         by = {r["method"]: r for r in rows}
         for r in rows:
@@ -186,7 +204,7 @@ def main() -> None:
         ref, noise = unbiased["image"], unbiased["noise"]
         rows = []
         for n in (1, 2, 4, 8):
-            r = run(load_scene(name, width=size[0], height=size[1]), "reuse", args.time, ref, noise, size=n)
+            r = run(bench_scene(name, size), "reuse", args.time, ref, noise, size=n)
             r["size"] = f"{n}x{n}"
             rows.append(r)
         print(f"\nreuse-size sweep on {name} ({args.time:g} s each)")

@@ -31,7 +31,12 @@ __kernel void pt_pass(SCENE_ARGS, PASS_ARGS PT_SMS_ARGS) {
         ctx.sample = sample_offset + s;
 #endif
         vec3 o, d;
-        camera_ray(sc.cam, px, py, rng_next4(&rng), center_first && sample_offset + s == 0, &o, &d);
+        // Drawn in either case, so that the path's own draws do not depend on the sampler.
+        float4 u_film = rng_next4(&rng);
+#ifdef PIXEL_LOW_DISCREPANCY
+        u_film.xy = pixel_position((uint)pixel, (uint)(sample_offset + s), seed);
+#endif
+        camera_ray(sc.cam, px, py, u_film, center_first && sample_offset + s == 0, &o, &d);
         PathResult r = trace_path(&sc, o, d, &rng, &ctx);
         // A non-finite sample is dropped and counted: the stats must show it, the image must not.
         if (v3_isfinite(r.L) && v3_isfinite(r.caustic)) {

@@ -22,6 +22,22 @@ inline float2 filter_offset(int filter, float stddev, float4 u) {
     return (float2)(u.x - 0.5f, u.y - 0.5f);
 }
 
+#ifdef PIXEL_LOW_DISCREPANCY
+// render.sampler "low-discrepancy": a pixel's film positions follow the 2D Kronecker sequence R2
+// (Roberts 2018: steps 1/g and 1/g^2, g the plastic number) in the sample index, shifted by a
+// random offset per pixel (a Cranley-Patterson rotation). Each position is still uniform over the
+// pixel, so the image's expectation is unchanged, but a pixel's first N samples cover it evenly:
+// an edge, or a highlight smaller than the pixel, is then found with an error nearer 1/N than
+// 1/sqrt(N). In 32-bit fixed point the sequence is exact at any sample index.
+#define R2_STEP_X 3242174889u  // round(2^32 / g)
+#define R2_STEP_Y 2447445414u  // round(2^32 / g^2)
+inline float2 pixel_position(uint pixel, uint sample, uint seed) {
+    // A tuple that no Rng draw (stream, sample, dim, seed) forms: its dim would be 0x6a09e667.
+    uint4 shift = rng_pcg4d((uint4)(pixel, seed, 0x6a09e667u, 0xbb67ae85u));
+    return (float2)(rng_u01(sample * R2_STEP_X + shift.x), rng_u01(sample * R2_STEP_Y + shift.y));
+}
+#endif
+
 // Primary ray through pixel (px, py) of the rendered window. `center` puts the sample at the
 // pixel centre (the reuse method records the first sample of a pixel there).
 inline void camera_ray(__global const CameraParams* cam, int px, int py, float4 u, bool center, vec3* o, vec3* d) {

@@ -506,18 +506,21 @@ def test_stop_request_defers_the_first_signal_and_not_the_second():
     from causticl.rendering.engine import StopRequest
 
     def wait_for(flag):
-        # The signal may reach one of the driver's threads; the main thread then runs the handler
-        # at its next check, which a loop of calls reaches and a single sleep may not.
+        # The main thread runs the handler at its next check, which a loop of calls reaches and a
+        # single sleep may not.
         deadline = time.monotonic() + SIGNAL_WAIT_S
         while not flag() and time.monotonic() < deadline:
             time.sleep(POLL_S)
 
+    # raise_signal delivers to this thread. os.kill(getpid()) lets the kernel pick any thread,
+    # and late in a full run (the OpenCL drivers' threads alive) the first signal was, twice, never
+    # seen within SIGNAL_WAIT_S, though the test passes alone and after every folder by itself.
     with StopRequest() as stop:
-        os.kill(os.getpid(), signal.SIGINT)
+        signal.raise_signal(signal.SIGINT)
         wait_for(lambda: stop.requested)
         assert stop.requested
         with pytest.raises(KeyboardInterrupt):
-            os.kill(os.getpid(), signal.SIGINT)
+            signal.raise_signal(signal.SIGINT)
             wait_for(lambda: False)
     assert signal.getsignal(signal.SIGINT) is signal.default_int_handler
 

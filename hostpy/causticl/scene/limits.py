@@ -48,6 +48,9 @@ MAX_COORDINATE = 1e15
 FOV_AXES = ("x", "y", "smaller", "larger", "diagonal")
 RFILTERS = ("box", "gaussian")
 CONSTRAINTS = ("angle", "halfvector")
+# render.sampler: film positions drawn independently, or from a low-discrepancy sequence per pixel
+# (every other dimension is independent either way).
+SAMPLERS = ("independent", "low-discrepancy")
 # render.outliers: keep every sample, or re-weight fireflies by framebuffer cascades.
 OUTLIER_MODES = ("none", "reweight")
 MISSING_TEXTURE_MODES = ("error", "gray")

@@ -361,6 +361,9 @@ class RenderSettings:
     rr_depth: int = 5
     seed: int = 0
     hide_emitters: bool = False
+    # Film positions: independent (Mitsuba's "independent"), or low-discrepancy per pixel, which
+    # the XML loader chooses for Mitsuba's stratified, multijitter, orthogonal and ldsampler.
+    sampler: str = "independent"
     # Fireflies of the unclamped SMS estimators: none | reweight (framebuffer cascades after
     # Zirr, Hanika and Dachsbacher 2018, consistent: it converges to the unclamped image).
     outliers: str = "none"

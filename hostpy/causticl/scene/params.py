@@ -28,6 +28,7 @@ from causticl.scene.limits import (
     METHODS,
     OUTLIER_MODES,
     RFILTERS,
+    SAMPLERS,
     UINT32_MAX,
 )
 
@@ -49,6 +50,7 @@ _CHECKS = {
     "render.max_depth": (lambda v: 1 <= v <= MAX_PATH_DEPTH, f"at least 1 and at most the limit of {MAX_PATH_DEPTH}"),
     "render.rr_depth": (lambda v: 1 <= v <= MAX_PATH_DEPTH, f"at least 1 and at most the limit of {MAX_PATH_DEPTH}"),
     "render.seed": (lambda v: 0 <= v <= UINT32_MAX, f"non-negative and at most {UINT32_MAX}"),
+    "render.sampler": (lambda v: v in SAMPLERS, f"one of {', '.join(SAMPLERS)}"),
     "render.outliers": (lambda v: v in OUTLIER_MODES, f"one of {', '.join(OUTLIER_MODES)}"),
     "render.outlier_min": (lambda v: v > 0 and math.isfinite(v), "a positive number"),
     "render.outlier_base": (lambda v: v > 1 and math.isfinite(v), "a number above 1"),

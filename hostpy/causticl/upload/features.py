@@ -104,6 +104,8 @@ def derive_features(
         d[_LIGHT_SWITCH[e.kind]] = 1
     if caustics_layer:
         d["CAUSTICS_LAYER"] = 1
+    if scene.render.sampler == "low-discrepancy":
+        d["PIXEL_LOW_DISCREPANCY"] = 1
     if method in SMS_METHODS:
         from causticl.scene.chains import longest_chain
 

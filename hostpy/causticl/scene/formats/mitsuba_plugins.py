@@ -222,8 +222,9 @@ class SceneBuilder(EmitterBuilder, MaterialBuilder):
         self.scene.render.seed = seed
         if kind != "independent":
             p.ignore("jitter", "strength")
+            self.scene.render.sampler = "low-discrepancy"
             self.ctx.warnings.append(
-                f"{self.ctx.where(node.line)}: <sampler type='{kind}'>: causticl uses its own independent random numbers (same image, different noise)"
+                f"{self.ctx.where(node.line)}: <sampler type='{kind}'>: causticl places film samples by its own low-discrepancy sequence and draws the other dimensions independently (same image, different noise)"
             )
         p.finish()
 
