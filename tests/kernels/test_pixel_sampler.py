@@ -11,6 +11,7 @@ from __future__ import annotations
 import numpy as np
 import pytest
 from kernel_harness import build, run
+from mitsuba_oracle import scene_header
 
 pytestmark = pytest.mark.filterwarnings("ignore::pyopencl.RepeatedKernelRetrieval")
 
@@ -91,17 +92,7 @@ W, H, L = 16, 12, 2.0
 # A camera looks down at an emitter that fills the half-plane x > 0 of z = 0 turned by 30 degrees
 # about the view axis: its edge runs through the image's centre, so it fills exactly half of the
 # film, at any angle.
-EDGE = f"""<scene version="3.0.0">
-    <integrator type="path"><integer name="max_depth" value="2"/></integrator>
-    <sensor type="perspective">
-        <float name="fov" value="30"/>
-        <transform name="to_world"><lookat origin="0, 0, 2" target="0, 0, 0" up="0, 1, 0"/></transform>
-        <sampler type="SAMPLER"><integer name="sample_count" value="16"/></sampler>
-        <film type="hdrfilm">
-            <integer name="width" value="{W}"/><integer name="height" value="{H}"/>
-            <rfilter type="box"/>
-        </film>
-    </sensor>
+EDGE = scene_header(W, H, fov=30.0, lookat='origin="0, 0, 2" target="0, 0, 0"', max_depth=2) + f"""
     <shape type="rectangle">
         <transform name="to_world"><scale value="100"/><translate x="100"/><rotate z="1" angle="30"/></transform>
         <bsdf type="diffuse"><rgb name="reflectance" value="0"/></bsdf>
@@ -120,7 +111,7 @@ def test_mitsubas_samplers_and_the_edge_they_render(tmp_path, cl_device, kind):
     from causticl.scene import load_scene
 
     path = tmp_path / "edge.xml"
-    path.write_text(EDGE.replace("SAMPLER", kind))
+    path.write_text(EDGE.replace('<sampler type="independent">', f'<sampler type="{kind}">'))
     scene = load_scene(path)
     low = kind != "independent"
     assert scene.render.sampler == ("low-discrepancy" if low else "independent")
