@@ -16,7 +16,11 @@
 // tile: the pixel rectangle (x, y, w, h) of this launch, one work-item per pixel in row-major
 // order within it; outputs are indexed by work-item. center_first: sample index 0 goes through
 // the pixel centre (the reuse method's phase 1 records its shading point there).
-#define PASS_ARGS __global float4* out_rgb, __global int* out_nonfinite, PASS_CAUSTIC_ARG int4 tile, int sample_offset, int spp_pass, uint seed, int center_first
+// pt_paths: camera paths a sample averages for the light SMS does not cover (1 without SMS).
+#define PASS_ARGS __global float4* out_rgb, __global int* out_nonfinite, PASS_CAUSTIC_ARG int4 tile, int sample_offset, int spp_pass, uint seed, int center_first, int pt_paths
+
+// Salt of the random streams of a sample's paths after its first (rng_fork).
+#define PT_PATH_SALT 0x3c6ef372u
 
 inline int tile_pixel(int gid, int4 tile, int width) { return (tile.y + gid / tile.z) * width + tile.x + gid % tile.z; }
 
@@ -39,7 +43,9 @@ typedef struct {
     __global SMSRequest* req;  // this sample's SMS_REQUESTS_PER_SAMPLE slots
     int pixel, sample;
 #endif
-    int unused;
+    // Whether the path writes its requests: a sample's later paths leave out what SMS covers at
+    // their receivers as the first does, but only the first path's receivers are solved.
+    bool write_requests;
 } PathCtx;
 
 #ifdef SMS
@@ -405,10 +411,12 @@ SIMD_SAFE_INLINE PathResult trace_path(const SceneData* sc, vec3 o, vec3 d, Rng*
         if (!(shp->flags & (SHAPE_CASTER | SHAPE_BOUNCER))) {
             sms_depth = -1;
             if ((shp->flags & SHAPE_RECEIVER) && !bsdf_is_delta(m) && req_used < SMS_REQUESTS_PER_SAMPLE) {
-                write_sms_request(ctx, req_used, &sh, f, -d, beta, base, shp->material, depth);
+                if (ctx->write_requests) {
+                    write_sms_request(ctx, req_used, &sh, f, -d, beta, base, shp->material, depth);
 #ifdef HAS_BUMPMAP
-                ctx->req[req_used].n0 = v4_from3(frame_to_world(f, bump_n0), 0.0f);
+                    ctx->req[req_used].n0 = v4_from3(frame_to_world(f, bump_n0), 0.0f);
 #endif
+                }
                 req_used += 1;
                 sms_depth = depth;
                 sms_chain = true;

@@ -215,3 +215,20 @@ def test_light_through_a_thick_slab_onto_a_floor_is_counted_once(tmp_path, cl_de
     # floor is 0.02 wide, where the radiance varies by about 1e-4).
     se = image.std(ddof=1) / np.sqrt(image.size)
     assert abs(image.mean() - expected) < 5.0 * se, (image.mean(), expected, se)
+
+
+@pytest.mark.parametrize("method,paths", [("sms", 8), ("sms-unbiased", 3)])
+def test_a_samples_later_paths_leave_out_what_sms_covers(tmp_path, cl_device, method, paths):
+    """With pt_paths above 1 only a sample's first path hands SMS its receivers, and the light SMS
+    does not cover is the mean over its paths. The later paths must leave out the SMS-covered
+    chains (floor -> refract -> refract -> light) as the first does: counted, they double the
+    refracted light (about 0.26 against 0.129)."""
+    from causticl.rendering.engine import render
+    from causticl.scene import load_scene
+
+    expected = floor_radiance_through_slab()
+    scene = load_scene(write(tmp_path, "slab_floor.xml", SLAB_LIT))
+    scene.render.pt_paths = paths
+    image = render(scene, method=method, spp=32, seed=11, device=cl_device, progress=False).image[..., 0].astype(np.float64)
+    se = image.std(ddof=1) / np.sqrt(image.size)
+    assert abs(image.mean() - expected) < 5.0 * se, (image.mean(), expected, se)

@@ -125,6 +125,9 @@ class PassIntegrator:
         self.host_nonfinite = np.zeros(n, np.int32)
         self.host_caustic = np.zeros((n, 4), np.float32) if self.caustics else None
         self.pt_kernel = program.kernel("pt_pass")
+        # Camera paths a sample averages for the light that SMS does not cover; a path tracer's
+        # sample is one path.
+        self.pt_paths = scene.render.pt_paths if sms else 1
         # The SMS pass's own per-pixel outputs: what the clamp removed (with the caustics layer)
         # and the outlier cascades.
         self.clamped_layer = self.caustics and sms
@@ -170,11 +173,11 @@ class PassIntegrator:
     def tile_align(self) -> int:
         return 1
 
-    def pass_args(self, tile: Tile, sample_offset: int, spp: int, seed: int, center_first: bool = False) -> list:
+    def pass_args(self, tile: Tile, sample_offset: int, spp: int, seed: int, center_first: bool = False, paths: int = 1) -> list:
         args = [self.out_rgb, self.out_nonfinite]
         if self.caustics:
             args.append(self.out_caustic)
-        return args + [tile.vec(), np.int32(sample_offset), np.int32(spp), np.uint32(seed), np.int32(center_first)]
+        return args + [tile.vec(), np.int32(sample_offset), np.int32(spp), np.uint32(seed), np.int32(center_first), np.int32(paths)]
 
     def pt_extra_args(self) -> list:
         return []
@@ -183,13 +186,15 @@ class PassIntegrator:
         """The SMS pass's arguments after out_caustic: out_clamped, out_cascades (where present)."""
         return [b for b in (self.out_clamped, self.out_cascades) if b is not None]
 
-    def enqueue_pt(self, tile: Tile, sample_offset: int, spp: int, seed: int, center_first: bool = False) -> None:
+    def enqueue_pt(self, tile: Tile, sample_offset: int, spp: int, seed: int, center_first: bool = False, paths: int | None = None) -> None:
+        """paths: camera paths a sample averages (default: the scene's pt_paths where SMS runs);
+        reuse's phase 1, whose image is not kept, traces one."""
         self.pt_kernel(
             self.queue,
             (tile.global_size,),
             (LOCAL_SIZE,),
             *self.devscene.args,
-            *self.pass_args(tile, sample_offset, spp, seed, center_first),
+            *self.pass_args(tile, sample_offset, spp, seed, center_first, self.pt_paths if paths is None else paths),
             *self.pt_extra_args(),
         )
 

@@ -175,7 +175,7 @@ class ReuseIntegrator(SMSIntegrator):
         p1_seed = np.uint32(seed ^ PHASE1_SEED_SALT)
         spp = self.frame_phase1_spp()
         slots = spp * SMS_REQUESTS_PER_SAMPLE
-        self.enqueue_pt(tile, 0, spp, int(p1_seed), center_first=True)
+        self.enqueue_pt(tile, 0, spp, int(p1_seed), center_first=True, paths=1)
         prev = self.previous_pool_args()
         args = [self.requests, np.int32(slots), self.config, np.float32(self.scene.reuse.dedup_threshold), *prev]
         args += [np.int32(self.scene.reuse.max_age), self.scratch, self.scratch_counts, self.stats_buf, tile.vec(), p1_seed]

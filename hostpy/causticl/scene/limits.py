@@ -48,6 +48,9 @@ MAX_COORDINATE = 1e15
 FOV_AXES = ("x", "y", "smaller", "larger", "diagonal")
 RFILTERS = ("box", "gaussian")
 CONSTRAINTS = ("angle", "halfvector")
+# Camera paths a sample of the SMS methods may average (render.pt_paths): each is a path-traced
+# sample's cost, so a pass's time grows with it; past this the SMS part is the smaller cost.
+MAX_PT_PATHS = 64
 # render.sampler: film positions drawn independently, or from a low-discrepancy sequence per pixel
 # (every other dimension is independent either way).
 SAMPLERS = ("independent", "low-discrepancy")

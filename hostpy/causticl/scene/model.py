@@ -364,6 +364,11 @@ class RenderSettings:
     # Film positions: independent (Mitsuba's "independent"), or low-discrepancy per pixel, which
     # the XML loader chooses for Mitsuba's stratified, multijitter, orthogonal and ldsampler.
     sampler: str = "independent"
+    # Methods with SMS: camera paths a sample averages for the light SMS does not cover (its
+    # first path's receivers alone are solved). A path costs a small share of a sample's SMS
+    # walks, and what SMS leaves to the path tracer (light through a bouncer alone, highlights
+    # smaller than a pixel) is what limits them at equal time (docs/architecture.md).
+    pt_paths: int = 4
     # Fireflies of the unclamped SMS estimators: none | reweight (framebuffer cascades after
     # Zirr, Hanika and Dachsbacher 2018, consistent: it converges to the unclamped image).
     outliers: str = "none"
