@@ -63,6 +63,18 @@ inline bool sms_event(const Material* m, bool transmits) {
     return transmits == dielectric;
 }
 
+// Whether a vertex with these shape flags, at position idx of the chain after the receiver, may
+// be one of its vertices: the first a caster, later ones casters or bouncers.
+inline bool chain_vertex_allowed(int flags, int idx) {
+    int need = idx == 0 ? SHAPE_CASTER : (SHAPE_CASTER | SHAPE_BOUNCER);
+    return (flags & need) && idx < MAX_CHAIN;
+}
+
+// Whether the chain survives a lobe leaving a vertex: at a caster it must scatter as SMS does.
+inline bool lobe_keeps_chain(bool chain, bool is_caster, const Material* m, bool transmit) {
+    return chain && !(is_caster && !sms_event(m, transmit));
+}
+
 inline void write_sms_request(PathCtx* ctx, int slot, const SurfaceHit* sh, Frame f, vec3 wi, vec3 beta, vec3 base, int material, int depth) {
     __global SMSRequest* rq = &ctx->req[slot];
     rq->p = v4_from3(sh->p, 0.0f);
@@ -111,6 +123,30 @@ inline bool skip_area_emitters(const SceneData* sc, vec3 d, Hit* h, SurfaceHit* 
 #if defined(HAS_AREA_LIGHT) || defined(HAS_ENV_LIGHT) || defined(HAS_ENVMAP)
 #define SPLIT_DELTA_LOBES
 #endif
+#endif
+
+// Light c that a path counts: into the image, and into the caustics layer where it came by a
+// caustic chain (caustic, CAUSTIC_*, the state after the vertex it left).
+inline void count_light(PathResult* res, vec3 c, int caustic) {
+    res->L += c;
+#ifdef CAUSTICS_LAYER
+    if (caustic == CAUSTIC_CHAIN) res->caustic += c;
+#endif
+}
+
+#ifdef CAUSTICS_LAYER
+// The caustics layer's state after a vertex with these shape flags. Casters and bouncers (the
+// slab's second pane) both carry caustic chains. A delta surface that is neither (a thin
+// dielectric, an untagged mirror) is no receiver, and light that passed it came through more
+// than casters: it starts no chain and ends one.
+inline int caustic_after(int state, int flags, bool delta) {
+    if (flags & (SHAPE_CASTER | SHAPE_BOUNCER)) return state != CAUSTIC_NONE ? CAUSTIC_CHAIN : CAUSTIC_NONE;
+    return delta ? CAUSTIC_NONE : CAUSTIC_AFTER_DIFFUSE;
+}
+// The path's caustics-layer state, where there is a layer to count into.
+#define PATH_CAUSTIC caustic_state
+#else
+#define PATH_CAUSTIC CAUSTIC_NONE
 #endif
 
 // Shading normals (interpolated or mapped) can send a sample to the wrong side of the actual
@@ -233,7 +269,7 @@ inline void delta_tree_emission(const SceneData* sc, SurfaceHit s, Material mat,
             st_vertex[top] = depth + 1;
             st[top] = at;
 #ifdef SMS
-            st[top].sms_chain = at.sms_chain && !(is_caster && !sms_event(&mat, transmit[k]));
+            st[top].sms_chain = lobe_keeps_chain(at.sms_chain, is_caster, &mat, transmit[k]);
 #endif
             top += 1;
         }
@@ -251,26 +287,17 @@ inline void delta_tree_emission(const SceneData* sc, SurfaceHit s, Material mat,
 #ifdef SMS
             covered = light >= 0 && sms_covers(sc, sms_depth, b.sms_chain, v - sms_depth - 1, light);
 #endif
-            if (!covered && !v3_is_black(le)) {
-                vec3 c = st_w[top] * le;
-                res->L += c;
-#ifdef CAUSTICS_LAYER
-                if (b.caustic == CAUSTIC_CHAIN) res->caustic += c;
-#endif
-            }
+            if (!covered && !v3_is_black(le)) count_light(res, st_w[top] * le, b.caustic);
             if (!hit || v >= end) continue;
             Material next = sc->materials[sc->surf.shapes[hit_s.shape].material];
             if (!bsdf_is_delta(&next)) continue;
-            // As the path does at vertex v: the chain ends where v cannot be one of its vertices,
-            // and light that passed a delta surface that is neither caster nor bouncer starts no
-            // caustic chain.
-            int flags = sc->surf.shapes[hit_s.shape].flags;
+            // The branch's state after vertex v, as the path's would be.
 #ifdef SMS
-            int idx = v - sms_depth - 1;
-            int need = idx == 0 ? SHAPE_CASTER : (SHAPE_CASTER | SHAPE_BOUNCER);
-            if (sms_depth < 0 || !(flags & need) || idx >= MAX_CHAIN || !(flags & (SHAPE_CASTER | SHAPE_BOUNCER))) b.sms_chain = false;
+            if (sms_depth >= 0 && !chain_vertex_allowed(sc->surf.shapes[hit_s.shape].flags, v - sms_depth - 1)) b.sms_chain = false;
 #endif
-            b.caustic = (flags & (SHAPE_CASTER | SHAPE_BOUNCER)) && b.caustic != CAUSTIC_NONE ? CAUSTIC_CHAIN : CAUSTIC_NONE;
+#ifdef CAUSTICS_LAYER
+            b.caustic = caustic_after(b.caustic, sc->surf.shapes[hit_s.shape].flags, true);
+#endif
             s = hit_s;
             mat = next;
             dir = st_d[top];
@@ -328,11 +355,7 @@ SIMD_SAFE_INLINE PathResult trace_path(const SceneData* sc, vec3 o, vec3 d, Rng*
                 float env_pdf;
                 vec3 le = env_light_eval(sc, e, d, &env_pdf);
                 float w = prev_delta ? 1.0f : mis_power(prev_pdf, env_pdf);
-                vec3 c = beta * le * (w * emit_scale);
-                res.L += c;
-#ifdef CAUSTICS_LAYER
-                if (caustic_state == CAUSTIC_CHAIN) res.caustic += c;
-#endif
+                count_light(&res, beta * le * (w * emit_scale), PATH_CAUSTIC);
             }
 #endif
             break;
@@ -342,35 +365,20 @@ SIMD_SAFE_INLINE PathResult trace_path(const SceneData* sc, vec3 o, vec3 d, Rng*
         bool covered = false;
 #ifdef SMS
         covered = sms_covers(sc, sms_depth, sms_chain, depth - sms_depth - 1, shp->emitter);
-        if (sms_depth >= 0) {
-            int idx = depth - sms_depth - 1;  // position of this vertex in the chain
-            int need = idx == 0 ? SHAPE_CASTER : (SHAPE_CASTER | SHAPE_BOUNCER);
-            if (!(shp->flags & need) || idx >= MAX_CHAIN) sms_chain = false;
-        }
+        if (sms_depth >= 0 && !chain_vertex_allowed(shp->flags, depth - sms_depth - 1)) sms_chain = false;
 #endif
 #ifdef HAS_AREA_LIGHT
         // Only area lights are hit: every other kind has no shape.
         if (shp->emitter >= 0 && v3_dot(sh.ng, d) < 0.0f && !covered && depth > tree_end) {
             float w = prev_delta ? 1.0f : mis_power(prev_pdf, area_light_pdf(sc, shp->emitter, prev_p, sh.p, sh.ng));
-            vec3 c = beta * v3_from4(sc->lights[shp->emitter].radiance) * (w * emit_scale);
-            res.L += c;
-#ifdef CAUSTICS_LAYER
-            if (caustic_state == CAUSTIC_CHAIN) res.caustic += c;
-#endif
+            count_light(&res, beta * v3_from4(sc->lights[shp->emitter].radiance) * (w * emit_scale), PATH_CAUSTIC);
         }
 #endif
         if (depth + 1 >= max_depth) break;
         Material mat = sc->materials[shp->material];
         const Material* m = &mat;
 #ifdef CAUSTICS_LAYER
-        // Casters and bouncers (the slab's second pane) both carry caustic chains. A delta
-        // surface that is neither (a thin dielectric, an untagged mirror) is no receiver, and
-        // light that passed it came through more than casters: it starts no chain and ends one.
-        if (shp->flags & (SHAPE_CASTER | SHAPE_BOUNCER)) {
-            if (caustic_state != CAUSTIC_NONE) caustic_state = CAUSTIC_CHAIN;
-        } else {
-            caustic_state = bsdf_is_delta(m) ? CAUSTIC_NONE : CAUSTIC_AFTER_DIFFUSE;
-        }
+        caustic_state = caustic_after(caustic_state, shp->flags, bsdf_is_delta(m));
 #endif
         Frame f = shading_frame(sc, m, &sh);
         vec3 bump_n0 = v3(0.0f, 0.0f, 1.0f);  // the unperturbed normal, where m is bump-mapped
@@ -394,11 +402,7 @@ SIMD_SAFE_INLINE PathResult trace_path(const SceneData* sc, vec3 o, vec3 d, Rng*
 #endif
                 if (!nee_covered && !v3_is_black(fv) && !shadow_ray_blocked(sc, sh.p, sh.ng, sh.prim, ls.wi, ls.dist)) {
                     float w = ls.delta ? 1.0f : mis_power(ls.pdf, bsdf_pdf(m, SCENE_BSDF_TABLES(sc), wi, wo));
-                    vec3 c = beta * fv * ls.radiance * (w / ls.pdf);
-                    res.L += c;
-#ifdef CAUSTICS_LAYER
-                    if (caustic_state == CAUSTIC_CHAIN) res.caustic += c;
-#endif
+                    count_light(&res, beta * fv * ls.radiance * (w / ls.pdf), PATH_CAUSTIC);
                 }
             }
         } else {
@@ -428,15 +432,12 @@ SIMD_SAFE_INLINE PathResult trace_path(const SceneData* sc, vec3 o, vec3 d, Rng*
             // depth + 1 < max_depth here, so the tree reaches at least one vertex.
             int last = max_depth - 1 - depth < DELTA_TREE_DEPTH ? max_depth - 1 - depth : DELTA_TREE_DEPTH;
             TreeBranchState at;
-            at.sms_chain = false;
+            at.caustic = PATH_CAUSTIC;
 #ifdef SMS
             at.sms_chain = sms_chain;
 #else
+            at.sms_chain = false;
             int sms_depth = -1;
-#endif
-            at.caustic = CAUSTIC_NONE;
-#ifdef CAUSTICS_LAYER
-            at.caustic = caustic_state;
 #endif
             delta_tree_emission(sc, sh, mat, d, depth, last, beta, sms_depth, at, &res);
             tree_end = depth + last;
@@ -464,16 +465,9 @@ SIMD_SAFE_INLINE PathResult trace_path(const SceneData* sc, vec3 o, vec3 d, Rng*
                 trace_emission(sc, o_o, wo_o, sh.prim, &so, &le, &light);
                 bool covered_o = false;
 #ifdef SMS
-                bool chain_o = sms_chain && !(is_caster && !sms_event(m, transmit_o));
-                covered_o = light >= 0 && sms_covers(sc, sms_depth, chain_o, depth - sms_depth, light);
+                covered_o = light >= 0 && sms_covers(sc, sms_depth, lobe_keeps_chain(sms_chain, is_caster, m, transmit_o), depth - sms_depth, light);
 #endif
-                if (!covered_o && !v3_is_black(le)) {
-                    vec3 c = beta * w_o * le;
-                    res.L += c;
-#ifdef CAUSTICS_LAYER
-                    if (caustic_state == CAUSTIC_CHAIN) res.caustic += c;
-#endif
-                }
+                if (!covered_o && !v3_is_black(le)) count_light(&res, beta * w_o * le, PATH_CAUSTIC);
             }
         }
 #endif
@@ -482,7 +476,7 @@ SIMD_SAFE_INLINE PathResult trace_path(const SceneData* sc, vec3 o, vec3 d, Rng*
         bool transmit = (bs.flags & BSDF_TRANSMISSION) != 0;
         if (leaves_wrong_side(sh.ng, -d, wo_world, transmit)) break;
 #ifdef SMS
-        if (is_caster && !sms_event(m, transmit)) sms_chain = false;
+        sms_chain = lobe_keeps_chain(sms_chain, is_caster, m, transmit);
         // SMS weighs its chains by bsdf_eval at the receiver, which has no delta lobe: a path
         // that leaves the receiver by one (plastic's coating) is not in SMS's estimate, so the
         // path tracer keeps what it finds.

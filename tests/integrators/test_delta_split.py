@@ -221,8 +221,8 @@ def test_light_through_a_thick_slab_onto_a_floor_is_counted_once(tmp_path, cl_de
 def test_a_samples_later_paths_leave_out_what_sms_covers(tmp_path, cl_device, method, paths):
     """With pt_paths above 1 only a sample's first path hands SMS its receivers, and the light SMS
     does not cover is the mean over its paths. The later paths must leave out the SMS-covered
-    chains (floor -> refract -> refract -> light) as the first does: counted, they double the
-    refracted light (about 0.26 against 0.129)."""
+    chains (floor -> refract -> refract -> light) as the first does: counted, each adds its share
+    of the refracted light again (0.241 with 8 paths, 0.215 with 3, against 0.129)."""
     from causticl.rendering.engine import render
     from causticl.scene import load_scene
 

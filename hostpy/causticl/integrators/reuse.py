@@ -320,6 +320,7 @@ class ReuseIntegrator(SMSIntegrator):
         p1 = sum(i.phase1_totals for i in integrators)
         return {
             "manifold": manifold_stats(t),
+            "pt_paths": self.pt_paths,
             "reuse": {
                 "phase1_spp": self.frame_phase1_spp(),
                 "size": int(self.scene.reuse.size),

@@ -224,7 +224,8 @@ class SMSIntegrator(PassIntegrator):
         return integrators[0].method_stats_from(sum(i.totals for i in integrators), integrators)
 
     def method_stats_from(self, totals: np.ndarray, integrators: list) -> dict:
-        return {"manifold": manifold_stats(totals)}
+        # pt_paths: the camera paths each sample averaged for the light SMS does not cover.
+        return {"manifold": manifold_stats(totals), "pt_paths": self.pt_paths}
 
     def new_frame(self, scene, devscene) -> None:
         super().new_frame(scene, devscene)
