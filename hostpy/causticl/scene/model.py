@@ -366,11 +366,11 @@ class RenderSettings:
     sampler: str = "independent"
     # Methods with SMS: camera paths a sample averages for the light SMS does not cover (its
     # first path's receivers alone are solved). A path costs a small share of a sample's SMS
-    # walks (1/200 on ring-normalmapped, 1/12 to 1/30 on the glass scenes), and what SMS leaves to
-    # the path tracer (a ring's two-bounce caustic, light through a bouncer alone, highlights
-    # smaller than a pixel) is what limits them at equal time; 4 left ring-normalmapped's
-    # two-bounce fireflies above PT's error (docs/architecture.md).
-    pt_paths: int = 16
+    # walks (1/200 on ring-normalmapped, 1/11 to 1/30 on the glass scenes), and what SMS leaves to
+    # the path tracer (light through a bouncer alone, highlights smaller than a pixel) limited
+    # slab and sphere at equal time; at 4, both rank below 1 against sms and reuse is below PT
+    # on both (docs/equal-time.md).
+    pt_paths: int = 4
     # Fireflies of the unclamped SMS estimators: none | reweight (framebuffer cascades after
     # Zirr, Hanika and Dachsbacher 2018, consistent: it converges to the unclamped image).
     outliers: str = "none"
