@@ -50,11 +50,10 @@ __kernel void pt_pass(SCENE_ARGS, PASS_ARGS PT_SMS_ARGS) {
             L += r.L;
             C += r.caustic;
         }
-        if (pt_paths > 1) {
-            float inv = 1.0f / (float)pt_paths;
-            L *= inv;
-            C *= inv;
-        }
+        // Exact at one path: 1.0f / 1 is 1, and x * 1 is x.
+        float inv = 1.0f / (float)pt_paths;
+        L *= inv;
+        C *= inv;
         // A non-finite sample is dropped and counted: the stats must show it, the image must not.
         if (v3_isfinite(L) && v3_isfinite(C)) {
             sum += L;

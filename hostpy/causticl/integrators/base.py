@@ -173,7 +173,7 @@ class PassIntegrator:
     def tile_align(self) -> int:
         return 1
 
-    def pass_args(self, tile: Tile, sample_offset: int, spp: int, seed: int, center_first: bool = False, paths: int = 1) -> list:
+    def pass_args(self, tile: Tile, sample_offset: int, spp: int, seed: int, center_first: bool, paths: int) -> list:
         args = [self.out_rgb, self.out_nonfinite]
         if self.caustics:
             args.append(self.out_caustic)
