@@ -56,9 +56,13 @@ inline float4 rng_next4(Rng* r) {
     return (float4)(rng_u01(h.x), rng_u01(h.y), rng_u01(h.z), rng_u01(h.w));
 }
 
-// A child stream for work spawned from this one (an SMS trial, a manifold walk): independent of
-// the parent's later draws, still a pure function of the parent's counters.
+// A child stream for work spawned from this one (a sample's later camera paths): independent of
+// the parent's later draws, still a pure function of the parent's counters. The salt enters only
+// after the parent's counters are hashed: folded into the seed (seed ^ salt), the consecutive
+// salts of one seed were those of the next seed's children (seed 1 with salt s + 3 is seed 0
+// with s + 2), and renders with different seeds shared their later paths.
 inline Rng rng_fork(const Rng* r, uint salt) {
-    uint4 h = rng_pcg4d((uint4)(r->stream, r->sample, r->dim ^ 0x9e3779b9u, r->seed ^ salt));
+    uint4 h = rng_pcg4d((uint4)(r->stream, r->sample, r->dim ^ 0x9e3779b9u, r->seed));
+    h = rng_pcg4d((uint4)(h.x, h.y, h.z, h.w ^ salt));
     return rng_make(h.x, h.y, h.z);
 }
