@@ -21,6 +21,7 @@ __kernel void fork_test(__global uint4* out, int parents, int salts, int seeds, 
     int i = get_global_id(0);
     if (i >= parents * salts * seeds) return;
     int p = i % parents, k = (i / parents) % salts, s = i / (parents * salts);
+    // distinct parents: spread pixel indices, a few sample indices
     Rng parent = rng_make((uint)(p * 7919), (uint)(p % 5), (uint)s);
     Rng child = rng_fork(&parent, base + (uint)k);
     out[i] = (uint4)(child.stream, child.sample, child.seed, child.dim);
