@@ -319,8 +319,7 @@ class ReuseIntegrator(SMSIntegrator):
         requests = int(t[STAT["reuse_requests"]])
         p1 = sum(i.phase1_totals for i in integrators)
         return {
-            "manifold": manifold_stats(t),
-            "pt_paths": self.pt_paths,
+            **super().method_stats_from(t, integrators),
             "reuse": {
                 "phase1_spp": self.frame_phase1_spp(),
                 "size": int(self.scene.reuse.size),

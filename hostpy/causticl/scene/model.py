@@ -368,8 +368,8 @@ class RenderSettings:
     # first path's receivers alone are solved). A path costs a small share of a sample's SMS
     # walks (1/200 on ring-normalmapped, 1/11 to 1/30 on the glass scenes), and what SMS leaves to
     # the path tracer (light through a bouncer alone, highlights smaller than a pixel) limited
-    # slab and sphere at equal time; at 4, both rank below 1 against sms and reuse is below PT
-    # on both (docs/equal-time.md).
+    # slab and sphere at equal time; at 4, reuse is below sms and below PT on all four paper
+    # scenes (docs/equal-time.md).
     pt_paths: int = 4
     # Fireflies of the unclamped SMS estimators: none | reweight (framebuffer cascades after
     # Zirr, Hanika and Dachsbacher 2018, consistent: it converges to the unclamped image).
